@@ -1,0 +1,1 @@
+"""yumi_description: locate and load the YuMi model."""

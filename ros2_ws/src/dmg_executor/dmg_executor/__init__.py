@@ -1,0 +1,1 @@
+"""dmg_executor: see package.xml."""

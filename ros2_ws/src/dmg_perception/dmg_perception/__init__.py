@@ -1,0 +1,1 @@
+"""dmg_perception: see package.xml."""
