@@ -19,8 +19,6 @@ setup(
     description="Dual-arm push execution with Pinocchio IK and AprilTag feedback.",
     license="BSD-3-Clause",
     entry_points={
-        "console_scripts": [
-
-        ],
+        "console_scripts": [],
     },
 )

@@ -19,8 +19,6 @@ setup(
     description="Kinect depth to a completed object cloud: robot self-filter, segmentation, learned shape prior.",
     license="BSD-3-Clause",
     entry_points={
-        "console_scripts": [
-
-        ],
+        "console_scripts": [],
     },
 )

@@ -46,7 +46,9 @@ class Box:
 
     def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         h = np.asarray(self.size) / 2
-        face_areas = np.array([self.size[1] * self.size[2], self.size[0] * self.size[2], self.size[0] * self.size[1]])
+        face_areas = np.array(
+            [self.size[1] * self.size[2], self.size[0] * self.size[2], self.size[0] * self.size[1]]
+        )
         face_areas = np.repeat(face_areas, 2)
         faces = rng.choice(6, size=n, p=face_areas / face_areas.sum())
         p = rng.uniform(-h, h, size=(n, 3))
@@ -89,7 +91,9 @@ class Cylinder:
         return p, nrm
 
     def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        return (np.hypot(p[:, 0], p[:, 1]) < self.radius - margin) & (np.abs(p[:, 2]) < self.length / 2 - margin)
+        return (np.hypot(p[:, 0], p[:, 1]) < self.radius - margin) & (
+            np.abs(p[:, 2]) < self.length / 2 - margin
+        )
 
     def mesh(self) -> o3d.geometry.TriangleMesh:
         return o3d.geometry.TriangleMesh.create_cylinder(self.radius, self.length, resolution=48, split=1)
@@ -143,7 +147,9 @@ class Shape:
     params: dict
     parts: list[tuple[Primitive, np.ndarray]] = field(default_factory=list)
 
-    def sample_surface(self, n: int, rng: np.random.Generator | int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def sample_surface(
+        self, n: int, rng: np.random.Generator | int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """n points uniformly on the outer surface, with outward unit normals."""
         if n <= 0:
             raise ShapeError(f"cannot sample {n} points")
@@ -228,7 +234,9 @@ def make_hammer(
 ) -> Shape:
     """A hammer: a cylindrical handle along x and a head along y at the +x end (YCB 048 is ~0.334 x 0.129 x 0.034)."""
     L = handle_length
-    head: Primitive = Cylinder(head_width / 2, head_length) if round_head else Box((head_width, head_length, head_height))
+    head: Primitive = (
+        Cylinder(head_width / 2, head_length) if round_head else Box((head_width, head_length, head_height))
+    )
     head_R = _rot_x(np.pi / 2) if round_head else None
     parts = [
         (Cylinder(handle_radius, L - head_width / 2), pose((-head_width / 4, 0, 0), _rot_y(np.pi / 2))),
@@ -245,18 +253,32 @@ def make_hammer(
     return Shape("hammer", params, parts)
 
 
-def make_spoon(handle_length: float, handle_width: float, handle_thickness: float, bowl_length: float, bowl_width: float,
-               bowl_depth: float) -> Shape:
+def make_spoon(
+    handle_length: float,
+    handle_width: float,
+    handle_thickness: float,
+    bowl_length: float,
+    bowl_width: float,
+    bowl_depth: float,
+) -> Shape:
     """A spoon: a flat handle along x and an ellipsoidal bowl at the +x end (YCB 031 is ~0.21 long, ~0.04 bowl)."""
     total = handle_length + bowl_length
     bowl_x = total / 2 - bowl_length / 2
     parts: list[tuple[Primitive, np.ndarray]] = [
-        (Box((handle_length + bowl_length / 4, handle_width, handle_thickness)),
-         pose((-total / 2 + (handle_length + bowl_length / 4) / 2, 0, 0))),
+        (
+            Box((handle_length + bowl_length / 4, handle_width, handle_thickness)),
+            pose((-total / 2 + (handle_length + bowl_length / 4) / 2, 0, 0)),
+        ),
         (Ellipsoid((bowl_length / 2, bowl_width / 2, bowl_depth / 2)), pose((bowl_x, 0, 0))),
     ]
-    params = dict(handle_length=handle_length, handle_width=handle_width, handle_thickness=handle_thickness,
-                  bowl_length=bowl_length, bowl_width=bowl_width, bowl_depth=bowl_depth)
+    params = dict(
+        handle_length=handle_length,
+        handle_width=handle_width,
+        handle_thickness=handle_thickness,
+        bowl_length=bowl_length,
+        bowl_width=bowl_width,
+        bowl_depth=bowl_depth,
+    )
     return Shape("spoon", params, parts)
 
 
@@ -266,10 +288,23 @@ _MAKERS = {"box": make_box, "can": make_can, "hammer": make_hammer, "spoon": mak
 YCB = {
     "gelatin_box": ("box", dict(x=0.0892, y=0.0731, z=0.0300)),
     "potted_meat_can": ("can", dict(x=0.1016, y=0.0835, z=0.0576, corner=0.012)),
-    "hammer": ("hammer", dict(handle_length=0.334, handle_radius=0.0145, head_length=0.129, head_width=0.030,
-                               head_height=0.034)),
-    "spoon": ("spoon", dict(handle_length=0.15, handle_width=0.013, handle_thickness=0.004, bowl_length=0.06,
-                            bowl_width=0.04, bowl_depth=0.01)),
+    "hammer": (
+        "hammer",
+        dict(
+            handle_length=0.334, handle_radius=0.0145, head_length=0.129, head_width=0.030, head_height=0.034
+        ),
+    ),
+    "spoon": (
+        "spoon",
+        dict(
+            handle_length=0.15,
+            handle_width=0.013,
+            handle_thickness=0.004,
+            bowl_length=0.06,
+            bowl_width=0.04,
+            bowl_depth=0.01,
+        ),
+    ),
 }
 
 
@@ -302,11 +337,23 @@ def random_params(family: str, rng: np.random.Generator) -> dict:
         return dict(x=x, y=y, z=z, corner=u(0.15, 0.5) * min(x, z))
     if family == "hammer":
         head_width = u(0.022, 0.038)
-        return dict(handle_length=u(0.24, 0.36), handle_radius=u(0.010, 0.017), head_length=u(0.09, 0.14),
-                    head_width=head_width, head_height=u(0.025, 0.038), round_head=bool(rng.random() < 0.3))
+        return dict(
+            handle_length=u(0.24, 0.36),
+            handle_radius=u(0.010, 0.017),
+            head_length=u(0.09, 0.14),
+            head_width=head_width,
+            head_height=u(0.025, 0.038),
+            round_head=bool(rng.random() < 0.3),
+        )
     if family == "spoon":
-        return dict(handle_length=u(0.11, 0.17), handle_width=u(0.009, 0.016), handle_thickness=u(0.003, 0.006),
-                    bowl_length=u(0.045, 0.075), bowl_width=u(0.03, 0.05), bowl_depth=u(0.006, 0.014))
+        return dict(
+            handle_length=u(0.11, 0.17),
+            handle_width=u(0.009, 0.016),
+            handle_thickness=u(0.003, 0.006),
+            bowl_length=u(0.045, 0.075),
+            bowl_width=u(0.03, 0.05),
+            bowl_depth=u(0.006, 0.014),
+        )
     raise ShapeError(f"unknown shape family {family!r}; known: {', '.join(FAMILIES)}")
 
 
