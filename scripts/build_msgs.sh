@@ -17,6 +17,7 @@ np_inc="$("$py" -c 'import numpy; print(numpy.get_include())')"
       -e "s#/opt/python/cp311-cp311/include/python3.11#$py_inc#g"
 
 build="$root/ros2_ws/build/dmg_msgs"
+mkdir -p "$build"
 export AMENT_PREFIX_PATH="$venv" CMAKE_PREFIX_PATH="$venv" PATH="$venv/bin:$PATH"
 cmake -S "$root/ros2_ws/src/dmg_msgs" -B "$build" \
   -DCMAKE_INSTALL_PREFIX="$venv" -DPython3_EXECUTABLE="$py" -DBUILD_TESTING=OFF \
