@@ -10,11 +10,18 @@ here = Path(__file__).parent
 
 def tree(folder: str) -> list[tuple[str, list[str]]]:
     """data_files entries installing folder under share/yumi_description."""
-    return [
-        (f"share/{package_name}/{d.relative_to(here)}", [str(f.relative_to(here)) for f in d.iterdir() if f.is_file()])
-        for d in [here / folder, *sorted((here / folder).rglob("*"))]
-        if d.is_dir()
-    ] if (here / folder).is_dir() else []
+    return (
+        [
+            (
+                f"share/{package_name}/{d.relative_to(here)}",
+                [str(f.relative_to(here)) for f in d.iterdir() if f.is_file()],
+            )
+            for d in [here / folder, *sorted((here / folder).rglob("*"))]
+            if d.is_dir()
+        ]
+        if (here / folder).is_dir()
+        else []
+    )
 
 
 setup(
