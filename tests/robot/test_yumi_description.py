@@ -167,7 +167,7 @@ def test_crossed_arms_at_zero_collide(model, checker):
 
 
 def test_arm_folded_into_the_body_collides(model, checker):
-    home_r = [0.0, -130 * D2R, -135 * D2R, 30 * D2R, 0.0, 40 * D2R, 0.0]  # ABB sync pose: free
+    home_r = [0.0, -130 * D2R, -135 * D2R, 30 * D2R, 0.0, 40 * D2R, 0.0]  # tucked, hands at the belly: free
     assert not checker.in_collision(yd.configuration(model, home_r, yd.NEUTRAL["left"]))
     folded = [60 * D2R, *home_r[1:]]  # swing the shoulder inwards: the forearm goes into the torso
     pairs = checker.colliding_pairs(yd.configuration(model, folded, yd.NEUTRAL["left"]))
