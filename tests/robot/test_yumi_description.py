@@ -306,6 +306,22 @@ def test_bad_input_is_refused(model):
         yd.load_config("no_such_config")
 
 
+def test_joint_state_round_trip(model):
+    q = yd.neutral_configuration(model, 0.013)
+    names = list(reversed(yd.JOINT_STATE_NAMES))
+    values = yd.joint_positions(model, q, names)
+    assert len(set(yd.JOINT_STATE_NAMES)) == model.nq == len(values)
+    assert yd.configuration_from_joint_positions(model, names, values) == pytest.approx(q)
+    partial = yd.configuration_from_joint_positions(model, ["gripper_l_joint"], [0.02], base=q)
+    assert yd.joint_positions(model, partial, ["gripper_l_joint", "gripper_r_joint"]) == pytest.approx(
+        [0.02, 0.013]
+    )
+    with pytest.raises(yd.ConfigurationError):
+        yd.configuration_from_joint_positions(model, ["yumi_joint_8_r"], [0.0])
+    with pytest.raises(yd.ConfigurationError):
+        yd.configuration_from_joint_positions(model, ["gripper_l_joint"], [float("nan")])
+
+
 def test_package_is_found_through_the_ament_index(monkeypatch):
     from ament_index_python.packages import get_package_share_directory
 

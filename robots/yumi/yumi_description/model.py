@@ -27,6 +27,13 @@ NEUTRAL: dict[str, list[float]] = {
     "right": [-0.23, -1.82, -1.0, 0.0, 2.0, -1.4, 0.0],
     "left": [0.3, -2.0, 0.8, 0.0, 1.0, 1.6, -0.5],
 }
+# The order a YuMi driver publishes joint_states in: right arm, left arm, then the fingers.
+JOINT_STATE_NAMES: list[str] = [
+    *ARM_JOINTS["right"],
+    *ARM_JOINTS["left"],
+    *GRIPPER_JOINTS["right"],
+    *GRIPPER_JOINTS["left"],
+]
 GRIPPER_FRAMES: dict[str, dict[str, str]] = {
     side: {
         "base": f"gripper_{_SUFFIX[side]}_base",
@@ -72,6 +79,26 @@ def configuration(
     for side, opening in fingers.items():
         _set_joints(model, q, GRIPPER_JOINTS[side], [opening, opening])
     return q
+
+
+def configuration_from_joint_positions(
+    model: pin.Model, names: Sequence[str], positions: Sequence[float], base: np.ndarray | None = None
+) -> np.ndarray:
+    """q from named joint positions (a JointState); joints not named keep base (default: zeros)."""
+    if len(names) != len(positions):
+        raise ConfigurationError(f"{len(names)} joint names but {len(positions)} positions")
+    q = pin.neutral(model) if base is None else check_configuration(model, base).copy()
+    _set_joints(model, q, list(names), list(positions))
+    return q
+
+
+def joint_positions(model: pin.Model, q: np.ndarray, names: Sequence[str] = JOINT_STATE_NAMES) -> list[float]:
+    """The values of the named joints in q (default: JOINT_STATE_NAMES order)."""
+    q = check_configuration(model, q)
+    for name in names:
+        if not model.existJointName(name):
+            raise ConfigurationError(f"model has no joint {name!r}")
+    return [float(q[model.idx_qs[model.getJointId(name)]]) for name in names]
 
 
 def neutral_configuration(model: pin.Model, finger: float = 0.0) -> np.ndarray:
