@@ -272,6 +272,7 @@ def test_link_shapes_give_every_collision_primitive_in_the_world(model, models):
     assert palm.world_T_shape[:3, 3] == pytest.approx(
         world_T_base[:3, :3] @ [0, 0, 0.0837 / 2] + world_T_base[:3, 3]
     )
+    assert [s.link for s in shapes if s.link in yd.CAMERA_LINKS] == ["kinect_link"]
     without_table = yd.link_shapes(model, geom, q, skip_links=("table",))
     assert len(without_table) == len(shapes) - 1 and all(s.link != "table" for s in without_table)
 

@@ -27,12 +27,13 @@ from yumi_description.model import (
     relative_pose,
 )
 from yumi_description.paths import config_path, load_config, share_directory, urdf_path
-from yumi_description.shapes import LinkShape, link_shapes
+from yumi_description.shapes import CAMERA_LINKS, LinkShape, link_shapes
 
 __all__ = [
     "ARM_JOINTS",
     "BODY_FRAME",
     "CAMERA_FRAME",
+    "CAMERA_LINKS",
     "GRIPPER_FRAMES",
     "GRIPPER_JOINTS",
     "JOINT_STATE_NAMES",

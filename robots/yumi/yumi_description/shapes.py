@@ -10,6 +10,9 @@ import pinocchio as pin
 
 from yumi_description.model import check_configuration
 
+# Leave these out when rendering from the Kinect: its rays start inside its own housing.
+CAMERA_LINKS: tuple[str, ...] = ("kinect_link",)
+
 
 @dataclass(frozen=True)
 class LinkShape:
