@@ -1,0 +1,92 @@
+"""Benchmark of shape completion on held-out family members seen as noisy partial views.
+
+    nice .venv/bin/python bench/bench_perception_completion.py [--per-class 10] [--seed 5000]
+
+For each class, random instances from a seed the training never used, one rendered noisy partial
+view each (Kinect v2 model at 0.6 to 1.1 m, possibly a finger-sized hole), turned into a random
+orientation (completion must find the pose). Reported: Chamfer distance (symmetric mean
+nearest-neighbour, not squared) of Po, and of Pv alone, to a dense sample of the true surface,
+in mm and relative to each of the object's three dimensions (largest first); the same for four
+variants of the method; time per cloud.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+from dmg_perception.completion import ShapeCompleter
+from dmg_perception.geometry import chamfer
+from dmg_perception.shapes import random_shape
+from dmg_perception.views import partial_view
+
+VARIANTS = {
+    "full (pose search + latent opt.)": dict(),
+    "encoder only (pose search, no latent opt.)": dict(iterations=0),
+    "no pose search (latent opt.)": dict(pose_search=False),
+    "no pose search, encoder only": dict(pose_search=False, iterations=0),
+}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--per-class", type=int, default=10)
+    p.add_argument("--seed", type=int, default=5000)
+    p.add_argument("--weights")
+    a = p.parse_args()
+    torch.set_num_threads(2)
+    completer = ShapeCompleter(weights=a.weights)
+    rng = np.random.default_rng(a.seed)
+    rows = {v: {c: [] for c in completer.classes} for v in VARIANTS}
+    partial_rows = {c: [] for c in completer.classes}
+    times = {v: [] for v in VARIANTS}
+    sizes = {c: [] for c in completer.classes}
+    for c in completer.classes:
+        for _ in range(a.per_class):
+            shape = random_shape(c, rng)
+            truth, _ = shape.sample_surface(30000, rng)
+            R = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
+            Pv = partial_view(shape, rng) @ R.T
+            truth = truth @ R.T
+            dims = np.sort(shape.extent())[::-1]
+            sizes[c].append(dims)
+            partial_rows[c].append(chamfer(Pv, truth))
+            for v, kw in VARIANTS.items():
+                t0 = time.perf_counter()
+                out = completer.complete(Pv, c, **kw)
+                times[v].append(time.perf_counter() - t0)
+                rows[v][c].append(chamfer(out.Po, truth))
+    dims = {c: np.mean(sizes[c], axis=0) for c in completer.classes}
+
+    def fmt(values: list[float], c: str) -> str:
+        m = float(np.mean(values))
+        rel = " / ".join(f"{100 * m / d:.2f}" for d in dims[c])
+        return f"{1000 * m:.2f} mm ({rel} %)"
+
+    print(f"held-out instances per class: {a.per_class}, seed {a.seed}\n")
+    print("| class | mean dims (cm) | Pv alone | " + " | ".join(VARIANTS) + " |")
+    print("|---|---|---|" + "---|" * len(VARIANTS))
+    for c in completer.classes:
+        d = " x ".join(f"{100 * x:.1f}" for x in dims[c])
+        print(
+            f"| {c} | {d} | {fmt(partial_rows[c], c)} | "
+            + " | ".join(fmt(rows[v][c], c) for v in VARIANTS)
+            + " |"
+        )
+    all_rel = {
+        v: np.mean([np.mean(rows[v][c]) / dims[c] for c in completer.classes], axis=0) for v in VARIANTS
+    }
+    pv_rel = np.mean([np.mean(partial_rows[c]) / dims[c] for c in completer.classes], axis=0)
+    print("| mean over classes (relative) | | " + " / ".join(f"{100 * x:.2f}" for x in pv_rel) + " % | "
+          + " | ".join(" / ".join(f"{100 * x:.2f}" for x in all_rel[v]) + " %" for v in VARIANTS) + " |")  # fmt: skip
+    print("\n| variant | time per cloud, median (max) |\n|---|---|")
+    for v in VARIANTS:
+        print(f"| {v} | {np.median(times[v]):.3f} s ({np.max(times[v]):.3f} s) |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,180 @@
+"""Shape completion with the learned prior: pose search, equation (2), then latent search, equation (1).
+
+    T* = argmax_T [max_z p(z | T(Pv))] with z_init = enc(T(Pv))          (2)
+    z* = argmin_z Diff(T*(Pv), dec(z)) - beta log p(z)                      (1)
+
+Diff is the one-way Chamfer distance from the transformed visible points to the decoded cloud.
+T is a rotation from the PCA main axes of Pv (every order and direction of the axes, the 24 proper
+rotations among them), refined by an axis-angle vector through Rodrigues' formula, and a
+translation; each candidate is scored by the energy of (1) at its own z_init (the expansion at
+z_init as the surrogate of the inner maximisation), and the best is kept. Pr is decoded densely
+from z* and brought back into the object frame; Po = Pv + Pr with certainty f and outward normals.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from dmg_perception.dataset import resample
+from dmg_perception.exceptions import WeightsError
+from dmg_perception.geometry import (
+    axis_rotations,
+    check_cloud,
+    one_way_chamfer_t,
+    outward_normals,
+    pca_axes,
+    rodrigues,
+)
+from dmg_perception.shape_prior import ShapePrior, grid_uv
+
+DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "shape_prior.pt"
+F_VISIBLE = 0.9
+F_RECONSTRUCTED = 0.5
+
+
+@dataclass
+class CompletionSettings:
+    """Parameters of completion (the node's ROS parameters carry the same names)."""
+
+    beta: float = 1e-5  # weight of -log p(z) against the one-way Chamfer distance in metres
+    iterations: int = 60  # Adam steps of equation (1)
+    lr_z: float = 0.05
+    lr_pose: float = 0.01  # for the axis-angle vector (rad) and the translation (m)
+    pose_search: bool = True  # equation (2) over the PCA axes; off: Pv is taken as it comes, centred
+    refine_pose: bool = True  # optimise T together with z in (1)
+    n_in: int = 512  # points of Pv given to the encoder (as in training)
+    n_fit: int = 1024  # points of Pv in the Chamfer term of (1)
+    fit_grid: int = 3  # (u, v) grid per coarse point while optimising
+    dense_grid: int = 6  # (u, v) grid per coarse point for Pr: 256 * 36 = 9216 decoded points
+    visible_gap: float = 0.003  # decoded points closer than this to Pv are left to Pv
+    min_points: int = 10
+    seed: int = 0
+
+
+@dataclass
+class Completion:
+    """Po = Pv + Pr in the object frame with normals and certainty f, and how it was found."""
+
+    Po: np.ndarray
+    normals: np.ndarray
+    f: np.ndarray
+    n_visible: int
+    object_T_prior: np.ndarray  # noqa: N815 (where the decoder's frame lies in the object frame)
+    z: np.ndarray
+    energy: float
+    energy_init: float
+    seconds: float
+    decoded: np.ndarray = field(
+        repr=False
+    )  # the dense dec(z*) in the object frame, before removing Pv's part
+
+    @property
+    def Pv(self) -> np.ndarray:
+        return self.Po[: self.n_visible]
+
+    @property
+    def Pr(self) -> np.ndarray:
+        return self.Po[self.n_visible :]
+
+
+def certainty(points: np.ndarray, Po: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """f at arbitrary points: the value of the nearest point of Po (the paper's rule off Po)."""
+    return f[cKDTree(Po).query(np.atleast_2d(points), k=1)[1]]
+
+
+class ShapeCompleter:
+    """Completes partial clouds of the classes the shape prior knows."""
+
+    def __init__(self, model: ShapePrior | None = None, weights: str | Path | None = None, settings=None):
+        if model is None:
+            path = Path(weights or DEFAULT_WEIGHTS)
+            if not path.exists():
+                raise WeightsError(
+                    f"shape prior weights not found: {path} (train them: dmg-train-shape-prior --ship)"
+                )
+            model = ShapePrior.load(path)
+        self.model = model.eval()
+        self.settings = settings or CompletionSettings()
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        return self.model.cfg.classes
+
+    def _energy(self, X: torch.Tensor, z: torch.Tensor, onehot: torch.Tensor, uv: torch.Tensor, beta: float):
+        _, fine = self.model.decode(z, onehot, uv)
+        return one_way_chamfer_t(X, fine) + beta * self.model.neg_log_prior(z)
+
+    def complete(
+        self,
+        Pv: np.ndarray,
+        object_class: str,
+        beta: float | None = None,
+        iterations: int | None = None,
+        **overrides,
+    ) -> Completion:
+        """Complete the visible points Pv (N, 3, object frame, any orientation) of an object of `object_class`."""
+        t0 = time.perf_counter()
+        s = self.settings if not overrides else type(self.settings)(**{**self.settings.__dict__, **overrides})
+        beta = s.beta if beta is None or beta <= 0 else float(beta)
+        iterations = s.iterations if iterations is None else int(iterations)
+        onehot = self.model.onehot(object_class)
+        Pv = check_cloud(Pv, "Pv", s.min_points)
+        rng = np.random.default_rng(s.seed)
+        torch.manual_seed(s.seed)
+        c, axes = pca_axes(Pv)
+        rotations = axis_rotations(axes) if s.pose_search else [np.eye(3)]
+        P_in = torch.as_tensor(resample(Pv, s.n_in, rng) - c, dtype=torch.float32)
+        P_fit = torch.as_tensor(resample(Pv, min(s.n_fit, len(Pv)), rng) - c, dtype=torch.float32)
+        R0 = torch.as_tensor(np.asarray(rotations), dtype=torch.float32)
+        uv_fit = grid_uv(s.fit_grid)
+        with torch.no_grad():  # equation (2): score every candidate at its own z_init
+            X = P_in[None] @ R0.transpose(1, 2)
+            oh = onehot.expand(len(R0), -1)
+            z_init, _ = self.model.encode(X, oh)
+            scores = self._energy(P_fit[None] @ R0.transpose(1, 2), z_init, oh, uv_fit, beta)
+        k = int(scores.argmin())
+        R_k, energy_init = R0[k], float(scores[k])
+        z = z_init[k : k + 1].clone().requires_grad_(True)
+        omega = torch.zeros(3, requires_grad=True)
+        t = torch.zeros(3, requires_grad=True)
+        groups = [{"params": [z], "lr": s.lr_z}]
+        if s.refine_pose:
+            groups.append({"params": [omega, t], "lr": s.lr_pose})
+        opt = torch.optim.Adam(groups)
+        X_fit = P_fit @ R_k.T
+        energy = energy_init
+        for _ in range(iterations):  # equation (1), from the encoder's z
+            e = self._energy((X_fit @ rodrigues(omega).T + t)[None], z, onehot, uv_fit, beta)
+            opt.zero_grad()
+            e.sum().backward()
+            opt.step()
+            energy = e.item()
+        with torch.no_grad():
+            _, dense = self.model.decode(z, onehot, grid_uv(s.dense_grid))
+            R = rodrigues(omega) @ R_k  # prior_T_object rotation: x_prior = R (p - c) + t
+            decoded = ((dense[0] - t) @ R).numpy().astype(float) + c
+        object_T_prior = np.eye(4)
+        object_T_prior[:3, :3] = R.detach().numpy().T
+        object_T_prior[:3, 3] = c - R.detach().numpy().T @ t.detach().numpy()
+        gap = cKDTree(Pv).query(decoded, k=1)[0]
+        Pr = decoded[gap > s.visible_gap]
+        Po = np.concatenate([Pv, Pr])
+        f = np.r_[np.full(len(Pv), F_VISIBLE), np.full(len(Pr), F_RECONSTRUCTED)]
+        return Completion(
+            Po=Po,
+            normals=outward_normals(Po),
+            f=f,
+            n_visible=len(Pv),
+            object_T_prior=object_T_prior,
+            z=z.detach().numpy()[0],
+            energy=energy,
+            energy_init=energy_init,
+            seconds=time.perf_counter() - t0,
+            decoded=decoded,
+        )

@@ -1,0 +1,123 @@
+"""Small geometric helpers: Rodrigues' formula, PCA axes, Chamfer distances, normals."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import open3d as o3d
+import torch
+from scipy.spatial import cKDTree
+
+from dmg_perception.exceptions import CloudError
+
+
+def check_cloud(P: np.ndarray, name: str = "cloud", min_points: int = 1) -> np.ndarray:
+    """P as a float (N, 3) array of finite points; non-finite rows dropped; CloudError if too few remain."""
+    P = np.asarray(P, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise CloudError(f"{name}: expected an (N, 3) array, got shape {P.shape}")
+    P = P[np.all(np.isfinite(P), axis=1)]
+    if len(P) < min_points:
+        raise CloudError(f"{name}: {len(P)} finite points, need at least {min_points}")
+    return P
+
+
+def rodrigues(omega: torch.Tensor) -> torch.Tensor:
+    """Rotation matrix of the axis-angle vector omega (3,), differentiable also at omega = 0."""
+    theta2 = (omega * omega).sum()
+    theta = torch.sqrt(theta2 + 1e-12)
+    K = torch.zeros(3, 3, dtype=omega.dtype)
+    K[0, 1], K[0, 2], K[1, 2] = -omega[2], omega[1], -omega[0]
+    K = K - K.T
+    a = torch.sin(theta) / theta
+    b = (1 - torch.cos(theta)) / (theta2 + 1e-12)
+    return torch.eye(3, dtype=omega.dtype) + a * K + b * (K @ K)
+
+
+def pca_axes(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid and main axes of P (rows of the returned 3x3, largest variance first)."""
+    c = P.mean(axis=0)
+    _, _, Vt = np.linalg.svd(P - c, full_matrices=False)
+    return c, Vt
+
+
+def axis_rotations(axes: np.ndarray) -> list[np.ndarray]:
+    """Every proper rotation whose rows are the given axes in any order and direction (24)."""
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            R = axes[list(perm)] * np.asarray(signs)[:, None]
+            if np.linalg.det(R) > 0:
+                out.append(R)
+    return out
+
+
+def nn_distances(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """For every point of A the distance to its nearest point of B."""
+    return cKDTree(B).query(A, k=1)[0]
+
+
+def chamfer(A: np.ndarray, B: np.ndarray) -> float:
+    """Symmetric mean nearest-neighbour distance (not squared): (mean_A d(a,B) + mean_B d(b,A)) / 2."""
+    return 0.5 * (nn_distances(A, B).mean() + nn_distances(B, A).mean())
+
+
+def _nearest_one_way(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """Index of the nearest point of B (.., M, 3) for every point of A (.., N, 3), without gradient."""
+    with torch.no_grad():
+        # |a|^2 is the same along a row, so it does not change which b is nearest
+        d2 = (B * B).sum(-1)[..., None, :] - 2 * A @ B.transpose(-1, -2)
+        return d2.min(dim=-1).indices
+
+
+def _nearest(A: torch.Tensor, B: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Nearest-point indices A to B and B to A."""
+    return _nearest_one_way(A, B), _nearest_one_way(B, A)
+
+
+def _gather(B: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    return torch.gather(B, -2, idx[..., None].expand(*idx.shape, 3))
+
+
+def _dist(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    return torch.sqrt(((A - B) ** 2).sum(-1) + 1e-12)
+
+
+def one_way_chamfer_t(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """Mean over A (.., N, 3) of the distance to the nearest point of B (.., M, 3)."""
+    a2b = _nearest_one_way(A, B)
+    return _dist(A, _gather(B, a2b)).mean(dim=-1)
+
+
+def chamfer_t(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """Symmetric mean nearest-neighbour distance between batches A (B, N, 3) and B (B, M, 3)."""
+    a2b, b2a = _nearest(A, B)
+    return 0.5 * (_dist(A, _gather(B, a2b)).mean(dim=-1) + _dist(B, _gather(A, b2a)).mean(dim=-1))
+
+
+def outward_normals(P: np.ndarray, k: int = 16, reach: float | None = None) -> np.ndarray:
+    """Unit normals of the surface sampled by P, turned away from the solid's local interior.
+
+    The normal at p is flipped to point away from the centroid of the points within `reach` of p
+    (default: 1.5 times the cloud's smallest main extent, clipped to 1..6 cm): that ball spans
+    the solid across its thinnest direction, so its centroid lies inside, even for thin plates.
+    """
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=k))
+    n = np.asarray(pcd.normals).copy()
+    if reach is None:
+        _, axes = pca_axes(P)
+        proj = (P - P.mean(axis=0)) @ axes.T
+        reach = float(np.clip(1.5 * np.ptp(proj[:, 2]), 0.01, 0.06))
+    rng = np.random.default_rng(0)
+    S = P[rng.permutation(len(P))[: min(len(P), 400)]]
+    centres = np.empty_like(P)
+    for i in range(0, len(P), 4096):  # the mean of the subsample points within reach, in blocks
+        Q = P[i : i + 4096]
+        near = (((Q[:, None, :] - S[None]) ** 2).sum(-1) < reach**2).astype(float)
+        count = near.sum(1, keepdims=True)
+        centres[i : i + 4096] = np.where(count > 0, near @ S / np.maximum(count, 1), P.mean(axis=0))
+    flip = np.einsum("ij,ij->i", n, P - centres) < 0
+    n[flip] *= -1
+    return n
