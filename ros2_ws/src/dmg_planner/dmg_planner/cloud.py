@@ -1,0 +1,201 @@
+"""ObjectCloud: the object Po as points, outward normals, certainty f, a KD-tree and ray casting."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from dmg_planner.exceptions import CloudError
+
+MIN_POINTS = 20
+
+
+def estimate_normals(points: np.ndarray, k: int = 20) -> np.ndarray:
+    """Unit normals from the k nearest neighbours, oriented consistently and outwards."""
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=k))
+    if len(points) <= 60000:
+        pcd.orient_normals_consistent_tangent_plane(12)
+    n = np.asarray(pcd.normals).copy()
+    if len(points) > 60000:  # too large for the tangent-plane graph: orient away from the centre
+        n *= np.sign(np.sum(n * (points - points.mean(axis=0)), axis=1, keepdims=True) + 1e-12)
+    elif np.mean(np.sum(n * (points - points.mean(axis=0)), axis=1)) < 0:
+        n = -n  # consistent but inward: flip all
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+class ObjectCloud:
+    """The object cloud Po in the object frame: points, outward normals, f, KD-tree, ray casting."""
+
+    def __init__(self, points, normals=None, f=None):
+        P = np.asarray(points, dtype=float)
+        if P.ndim != 2 or P.shape[1] != 3:
+            raise CloudError(f"cloud points must have shape (N, 3), got {P.shape}")
+        if len(P) < MIN_POINTS:
+            raise CloudError(f"cloud has {len(P)} points; at least {MIN_POINTS} are needed")
+        if not np.all(np.isfinite(P)):
+            raise CloudError(f"cloud has {int((~np.isfinite(P).all(axis=1)).sum())} non-finite points")
+        if normals is None:
+            N = estimate_normals(P)
+        else:
+            N = np.asarray(normals, dtype=float)
+            if N.shape != P.shape or not np.all(np.isfinite(N)):
+                raise CloudError(f"normals must be finite with shape {P.shape}, got {N.shape}")
+            norm = np.linalg.norm(N, axis=1, keepdims=True)
+            if np.any(norm < 1e-9):
+                raise CloudError("normals contain zero vectors")
+            N = N / norm
+        if f is None:
+            F = np.ones(len(P))
+        else:
+            F = np.asarray(f, dtype=float).reshape(-1)
+            if F.shape != (len(P),) or not np.all(np.isfinite(F)) or F.min() < 0 or F.max() > 1:
+                raise CloudError(f"certainty f must be {len(P)} finite values in [0, 1]")
+        self.points, self.normals, self.f = P, N, F
+        self._build()
+
+    def _build(self) -> None:
+        P = self.points
+        self.tree = cKDTree(P)
+        sub = P[:: max(1, len(P) // 2000)]
+        d, _ = self.tree.query(sub, k=2)
+        self.spacing = float(max(np.median(d[:, 1]), 1e-4))
+        self.hit_radius = max(2.0 * self.spacing, 0.0015)  # a ray hits a point this close to it
+        self.lo, self.hi = P.min(axis=0), P.max(axis=0)
+        self.diameter = float(np.linalg.norm(self.hi - self.lo))
+        # occupancy grid for ray marching, dilated by one cell so that no surface has holes
+        h = self.hit_radius
+        self.cell = h
+        self.grid_origin = self.lo - 2 * h
+        shape = np.ceil((self.hi - self.lo) / h).astype(int) + 5
+        occ = np.zeros(shape, bool)
+        ijk = np.floor((P - self.grid_origin) / h).astype(int)
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    occ[ijk[:, 0] + dx, ijk[:, 1] + dy, ijk[:, 2] + dz] = True
+        self.occupancy = occ
+        # a sparser cloud for gripper collision checks (one point per 3 mm voxel)
+        v = max(0.003, self.spacing)
+        _, first = np.unique(np.floor(P / v).astype(np.int64), axis=0, return_index=True)
+        self.collision_points = P[np.sort(first)]
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def __getstate__(self):
+        return {"points": self.points, "normals": self.normals, "f": self.f}
+
+    def __setstate__(self, state):
+        self.points, self.normals, self.f = state["points"], state["normals"], state["f"]
+        self._build()
+
+    def nearest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distances and indices of the nearest cloud points to the rows of q."""
+        d, i = self.tree.query(np.atleast_2d(q))
+        return d, i
+
+    def f_at(self, q: np.ndarray) -> np.ndarray:
+        """Certainty f of the nearest cloud point to each row of q."""
+        return self.f[self.nearest(q)[1]]
+
+    def raycast(
+        self,
+        origins: np.ndarray,
+        dirs: np.ndarray,
+        s_min: float,
+        s_max: float,
+        far_from: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Index of the hit on each ray o + s d (s_min <= s <= s_max) where the ray leaves the object.
+
+        A hit is a cloud point within hit_radius of the ray whose outward normal points along d. Of
+        several, the one farthest from `far_from` (default: farthest along the ray). -1: no hit.
+        """
+        O, D = np.atleast_2d(origins).astype(float), np.atleast_2d(dirs).astype(float)
+        R = len(O)
+        if R == 0:
+            return np.zeros(0, int)
+        step = self.cell / 2
+        s = np.arange(s_min, s_max + step, step)
+        S = O[:, None, :] + s[None, :, None] * D[:, None, :]  # (R, K, 3)
+        ijk = np.floor((S - self.grid_origin) / self.cell).astype(int)
+        inside = np.all((ijk >= 0) & (ijk < np.array(self.occupancy.shape)), axis=2)
+        hit = np.zeros(inside.shape, bool)
+        ii = ijk[inside]
+        hit[inside] = self.occupancy[ii[:, 0], ii[:, 1], ii[:, 2]]
+        ray, k = np.nonzero(hit)
+        out = np.full(R, -1, int)
+        if len(ray) == 0:
+            return out
+        _, idx = self.tree.query(S[ray, k])
+        rel = self.points[idx] - O[ray]
+        along = np.sum(rel * D[ray], axis=1)
+        perp = np.linalg.norm(rel - along[:, None] * D[ray], axis=1)
+        ok = (
+            (perp < self.hit_radius)
+            & (along >= s_min - self.hit_radius)
+            & (along <= s_max)
+            & (np.sum(self.normals[idx] * D[ray], axis=1) > 0.2)
+        )
+        ray, idx, along = ray[ok], idx[ok], along[ok]
+        if len(ray) == 0:
+            return out
+        key = along if far_from is None else np.linalg.norm(self.points[idx] - far_from[ray], axis=1)
+        order = np.lexsort((key, ray))
+        last = np.r_[ray[order][1:] != ray[order][:-1], True]
+        out[ray[order][last]] = idx[order][last]
+        return out
+
+    def opposite(self, p: np.ndarray, a: np.ndarray, max_opening: float) -> np.ndarray:
+        """Index of the opposite point of each p along its inward direction a (-1: none within reach)."""
+        return self.raycast(p, a, 0.5 * self.hit_radius, max_opening + self.hit_radius)
+
+    def push_point(self, p1: np.ndarray, p2: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Index of the push point of translation t from p1 (p2 its opposite): the ray (p1+p2)/2, -t."""
+        t = np.atleast_2d(t)
+        d = -t / np.linalg.norm(t, axis=1, keepdims=True)
+        return self.raycast((np.atleast_2d(p1) + np.atleast_2d(p2)) / 2, d, 0.0, self.diameter, far_from=p1)
+
+
+def load_cloud(path: str | Path) -> ObjectCloud:
+    """Read a cloud: .npy/.npz ((N,3) xyz, (N,6) + normals, (N,7) + f; npz keys points/normals/f), .ply, .pcd."""
+    path = Path(path)
+    if not path.is_file():
+        raise CloudError(f"cloud file {path} does not exist")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            A = np.load(path, allow_pickle=False)
+            if A.ndim != 2 or A.shape[1] not in (3, 6, 7):
+                raise CloudError(f"{path}: expected an (N, 3), (N, 6) or (N, 7) array, got {A.shape}")
+            return ObjectCloud(
+                A[:, :3], A[:, 3:6] if A.shape[1] >= 6 else None, A[:, 6] if A.shape[1] == 7 else None
+            )
+        if suffix == ".npz":
+            Z = np.load(path, allow_pickle=False)
+            if "points" not in Z:
+                raise CloudError(f"{path}: no 'points' array")
+            return ObjectCloud(Z["points"], Z.get("normals"), Z.get("f"))
+        if suffix in (".ply", ".pcd"):
+            import open3d as o3d
+
+            pcd = o3d.io.read_point_cloud(str(path))
+            P = np.asarray(pcd.points)
+            if len(P) == 0:
+                raise CloudError(f"{path}: no points read")
+            return ObjectCloud(P, np.asarray(pcd.normals) if pcd.has_normals() else None)
+    except (OSError, ValueError) as e:
+        if isinstance(e, CloudError):
+            raise
+        raise CloudError(f"cannot read cloud {path}: {e}") from e
+    raise CloudError(f"unsupported cloud file {path}: use .npy, .npz, .ply or .pcd")
+
+
+def save_cloud(path: str | Path, cloud: ObjectCloud) -> None:
+    """Write a cloud as an (N, 7) .npy array: x y z nx ny nz f."""
+    np.save(Path(path), np.c_[cloud.points, cloud.normals, cloud.f])

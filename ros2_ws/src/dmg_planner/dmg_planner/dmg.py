@@ -1,0 +1,488 @@
+"""OnlineDMG: the directed Dexterous Manipulation Graph grown online (Algorithms 1 and 2).
+
+Nodes <p, Theta> for single fingers, components with frames Sigma_C (x axis: the surface normal, the
+grasp line for the grasp's own components), directed edges that exist only where the push point of
+the translation passes the motion-cone test (3), edge certainty g. The graph is kept between requests
+on the same object; each request adds the nodes of its initial and desired grasps and grows the graph
+from the initial ones until the desired ones are reachable.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dmg_planner.cloud import ObjectCloud
+from dmg_planner.exceptions import GraspError
+from dmg_planner.geometry import angle_about, reference_direction, unit
+from dmg_planner.grasp import Grasp
+from dmg_planner.gripper import GripperModel, theta_runs
+from dmg_planner.params import DMGParams
+
+LINE_COS = np.cos(np.radians(10.0))  # opposite nodes lie this close to the grasp line
+NORMAL_COS = np.cos(np.radians(20.0))  # components merge only when their normals agree this well
+
+
+def motion_cone_ok(cloud: ObjectCloud, params: DMGParams, pp: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Test (3): |n_p . t/|t|| >= xi tnp for push point indices pp (-1: none) and translations t."""
+    pp, t = np.atleast_1d(pp), np.atleast_2d(t)
+    res = np.zeros(len(pp), bool)
+    ok = pp >= 0
+    if ok.any():
+        n_p, f_pp = cloud.normals[pp[ok]], cloud.f[pp[ok]]
+        xi = np.where(f_pp >= params.f_certain, params.xi, params.xi_uncertain)
+        res[ok] = np.abs(np.sum(n_p * unit(t[ok]), axis=1)) >= xi * params.tnp
+    return res
+
+
+@dataclass
+class Node:
+    """A DMG node <p, Theta> of one finger, with its grasp line a (towards the other finger)."""
+
+    id: int
+    p: np.ndarray
+    a: np.ndarray
+    r: np.ndarray  # angle-zero direction of Theta
+    Theta: np.ndarray  # bool mask over the Theta grid
+    p_opp: np.ndarray  # where the other finger touches
+    width: float
+    f: float
+    comp: int  # the component it was created in (see OnlineDMG.find)
+    Phi: np.ndarray  # expandable angles (bool mask over the be directions)
+    opposite: int | None = None
+
+
+@dataclass
+class Edge:
+    """A directed edge e_{na nb}: finger translation t = pb - pa with its push point and certainty g."""
+
+    a: int
+    b: int
+    length: float
+    pp: int  # index of the push point in the cloud
+    g: float
+
+
+@dataclass
+class Component:
+    """A DMG component: its frame Sigma_C (x: normal of the sliding plane, y: first expansion direction)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    count: int = 1
+    fixed: bool = False  # x is the grasp line (set by EXPANDNODEWITHOPPOSITE)
+
+
+@dataclass
+class TaskNodes:
+    """The four nodes of one request: ni1, ni2 (initial) and nd1, nd2 (desired)."""
+
+    ni1: int
+    ni2: int
+    nd1: int
+    nd2: int
+
+
+@dataclass
+class GrowStats:
+    """What one call of grow() did."""
+
+    iterations: int = 0
+    expansions: int = 0
+    reached: bool = False
+
+
+@dataclass
+class OnlineDMG:
+    """The online DMG of one object: its cloud, gripper, parameters and the graph grown so far."""
+
+    cloud: ObjectCloud
+    gripper: GripperModel
+    params: DMGParams
+    nodes: list[Node] = field(default_factory=list)
+    edges: dict[tuple[int, int], Edge] = field(default_factory=dict)
+    out: dict[int, list[int]] = field(default_factory=dict)
+    comps: dict[int, Component] = field(default_factory=dict)
+    parent: list[int] = field(default_factory=list)  # union-find over component ids
+    queue: deque = field(default_factory=deque)
+    visited: set = field(default_factory=set)
+    desired: set = field(default_factory=set)  # ids of desired nodes: never expanded
+
+    def __post_init__(self):
+        self._touched: list[int] = []
+        self._P = np.zeros((max(64, len(self.nodes)), 3))
+        for n in self.nodes:
+            self._P[n.id] = n.p
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state.pop("_P", None)
+        state.pop("_touched", None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.__post_init__()
+
+    # ---------- bookkeeping ----------
+
+    def stats(self) -> dict:
+        """Sizes of the graph: nodes, directed edges, components (that hold at least one node)."""
+        roots = {self.find(n.comp) for n in self.nodes}
+        return {"nodes": len(self.nodes), "edges": len(self.edges), "components": len(roots)}
+
+    def find(self, c: int) -> int:
+        """The current component of component id c (union-find with path halving)."""
+        parent = self.parent
+        while parent[c] != c:
+            parent[c] = parent[parent[c]]
+            c = parent[c]
+        return c
+
+    def comp_of(self, n: int) -> int:
+        """The current component of node n."""
+        return self.find(self.nodes[n].comp)
+
+    def _new_component(self, x: np.ndarray, y: np.ndarray | None = None, fixed: bool = False) -> int:
+        cid = len(self.parent)
+        self.parent.append(cid)
+        x = unit(x)
+        y = reference_direction(x)[0] if y is None else unit(y - (y @ x) * x)
+        self.comps[cid] = Component(x, y, 1, fixed)
+        return cid
+
+    def _merge(self, ca: int, cb: int) -> int:
+        """Ca <- Ca U Cb, its frame updated (x: the count-weighted normal unless fixed)."""
+        ra, rb = self.find(ca), self.find(cb)
+        if ra == rb:
+            return ra
+        A, B = self.comps[ra], self.comps[rb]
+        if B.fixed and not A.fixed:
+            ra, rb, A, B = rb, ra, B, A
+        if not A.fixed:
+            xb = B.x if B.x @ A.x >= 0 else -B.x
+            A.x = unit(A.count * A.x + B.count * xb)
+            A.y = unit(A.y - (A.y @ A.x) * A.x)
+        A.count += B.count
+        self.parent[rb] = ra
+        del self.comps[rb]
+        return ra
+
+    def set_axis(self, c: int, x: np.ndarray) -> None:
+        """Ca.setAxis(lg): the component's x axis becomes the grasp line."""
+        C = self.comps[self.find(c)]
+        C.x = unit(x)
+        C.y = unit(C.y - (C.y @ C.x) * C.x) if abs(C.y @ C.x) < 0.99 else reference_direction(C.x)[0]
+        C.fixed = True
+
+    def directions(self, c: int, phis: np.ndarray) -> np.ndarray:
+        """Unit directions R_x(phi) y of component c's frame for the expansion angle indices phis."""
+        C = self.comps[self.find(c)]
+        ang = 2 * np.pi * np.asarray(phis) / self.params.be
+        return np.cos(ang)[:, None] * C.y + np.sin(ang)[:, None] * np.cross(C.x, C.y)
+
+    def remove_expandable_angle(self, n: Node, d: np.ndarray) -> None:
+        """n.removeExpandableAngle(phi + pi): drop the angle of n's component nearest to -d."""
+        C = self.comps[self.find(n.comp)]
+        ang = np.arctan2(-d @ np.cross(C.x, C.y), -d @ C.y)
+        k = int(np.round(ang / (2 * np.pi / self.params.be))) % self.params.be
+        n.Phi[k] = False
+
+    def nodes_near(self, q: np.ndarray, radius: float) -> list[int]:
+        """Ids of nodes within radius of q."""
+        n = len(self.nodes)
+        if n == 0:
+            return []
+        d = np.linalg.norm(self._P[:n] - q, axis=1)
+        return np.flatnonzero(d < radius).tolist()
+
+    def shift(self, na: Node, nb: Node) -> int:
+        """Grid bins to roll Theta_a by so that it is expressed in nb's angle frame."""
+        step = 2 * np.pi / self.params.n_theta
+        return int(np.round(angle_about(nb.a, nb.r, na.r) / step)) % self.params.n_theta
+
+    def overlap(self, na: Node, nb: Node) -> bool:
+        """Theta_a intersect Theta_b is not empty (in nb's frame)."""
+        return bool(np.any(np.roll(na.Theta, self.shift(na, nb)) & nb.Theta))
+
+    def angle_bin(self, n: Node, z: np.ndarray) -> int:
+        """The Theta grid bin of approach direction z at node n."""
+        step = 2 * np.pi / self.params.n_theta
+        return int(np.round(angle_about(n.a, n.r, z) / step)) % self.params.n_theta
+
+    # ---------- nodes ----------
+
+    def _theta(self, p: np.ndarray, a: np.ndarray, r: np.ndarray, width: float) -> np.ndarray:
+        return self.gripper.free_angles(self.cloud.collision_points, p, a, r, width, self.params.n_theta)
+
+    def _add_node(self, p, a, r, Theta, p_opp, width, f, comp) -> Node:
+        nid = len(self.nodes)
+        node = Node(nid, p, a, r, Theta, p_opp, width, f, comp, np.ones(self.params.be, bool))
+        self.nodes.append(node)
+        if nid >= len(self._P):
+            self._P = np.r_[self._P, np.zeros_like(self._P)]
+        self._P[nid] = p
+        self.out[nid] = []
+        return node
+
+    def create_nodes(self, pb: np.ndarray, a: np.ndarray, axis: np.ndarray | None = None) -> list[Node]:
+        """The nodes <pb, Theta_x> for each disjoint angle set Theta_x of a finger at pb (grasp line a).
+
+        Each gets a new (temporary) component whose x axis is `axis` (default a) and is queued.
+        """
+        r = reference_direction(a)[0]
+        j = int(self.cloud.opposite(pb, a, self.gripper.max_opening)[0])
+        if j < 0:
+            return []
+        p_opp = self.cloud.points[j]
+        width = float((p_opp - pb) @ a)
+        if not self.gripper.min_opening <= width <= self.gripper.max_opening:
+            return []
+        f = float(self.cloud.f_at(pb)[0])
+        made = []
+        for Theta in theta_runs(self._theta(pb, a, r, width)):
+            c = self._new_component(a if axis is None else axis)
+            node = self._add_node(pb, a, r, Theta, p_opp, width, f, c)
+            self.queue.append(node.id)
+            made.append(node)
+        return made
+
+    def grasp_nodes(self, G: Grasp, desired: bool, toward: np.ndarray | None = None) -> tuple[int, int]:
+        """Nodes n1, n2 of a grasp (Sec. IV-B): grasp line as normal, f = 1, opposite of each other."""
+        d1, _ = self.cloud.nearest(G.g1)
+        d2, _ = self.cloud.nearest(G.g2)
+        tol = max(0.003, 3 * self.cloud.spacing)
+        for name, d in (("g1", d1[0]), ("g2", d2[0])):
+            if d > tol:
+                raise GraspError(f"{name} is {d * 1000:.1f} mm off the object (at most {tol * 1000:.1f} mm)")
+        if not self.gripper.min_opening <= G.width <= self.gripper.max_opening + 1e-9:
+            raise GraspError(
+                f"opening {G.width * 1000:.1f} mm outside the gripper's range "
+                f"[{self.gripper.min_opening * 1000:.0f}, {self.gripper.max_opening * 1000:.0f}] mm"
+            )
+        G.check_line()
+        p1, p2 = G.g1, G.g2
+        if desired and not self.params.final_approach:  # the paper: nodes lie on cloud points
+            p1 = self.cloud.points[self.cloud.nearest(G.g1)[1][0]]
+            p2 = self.cloud.points[self.cloud.nearest(G.g2)[1][0]]
+        lg = G.line
+        z = G.R[:, 2]
+        ids = []
+        for p, q, a in ((p1, p2, lg), (p2, p1, -lg)):
+            r = reference_direction(a)[0]
+            free = self._theta(p, a, r, G.width)
+            runs = theta_runs(free)
+            k = self.angle_bin_raw(a, r, z)
+            Theta = next((m for m in runs if m[k]), None)
+            if Theta is None and desired:
+                raise GraspError(
+                    f"the desired grasp is not free: at {'g1' if a is lg else 'g2'} the gripper would touch "
+                    "the object at the desired orientation"
+                )
+            if Theta is None:  # the initial gripper touches the cloud here (noise): keep its own angle
+                Theta = np.zeros(self.params.n_theta, bool)
+                Theta[k] = True
+            y = None if toward is None or np.linalg.norm(toward) < 1e-9 else toward
+            c = self._new_component(a, y, fixed=True)
+            node = self._add_node(p, a, r, Theta, q, G.width, 1.0, c)
+            if desired:
+                self.desired.add(node.id)
+            ids.append(node.id)
+        self.nodes[ids[0]].opposite, self.nodes[ids[1]].opposite = ids[1], ids[0]
+        return ids[0], ids[1]
+
+    def angle_bin_raw(self, a: np.ndarray, r: np.ndarray, z: np.ndarray) -> int:
+        """The Theta grid bin of approach z about axis a from r."""
+        step = 2 * np.pi / self.params.n_theta
+        return int(np.round(angle_about(a, r, z) / step)) % self.params.n_theta
+
+    # ---------- edges ----------
+
+    def _g(self, na: Node, nb: Node, pp: int) -> float:
+        al = self.params.alpha
+        return float(al * (na.f + nb.f) / 2 + (1 - al) * self.cloud.f[pp])
+
+    def _add_edge(self, a: int, b: int, pp: int) -> bool:
+        if (a, b) in self.edges or a == b:
+            return False
+        na, nb = self.nodes[a], self.nodes[b]
+        self.edges[(a, b)] = Edge(a, b, float(np.linalg.norm(nb.p - na.p)), int(pp), self._g(na, nb, pp))
+        self.out[a].append(b)
+        return True
+
+    def connect(self, pairs: list[tuple[int, int]], check_planar: bool = True) -> list[bool]:
+        """Lines 18-30 of Algorithm 2 for pairs (na, nx): (4), Theta overlap, push points, (3), merge."""
+        result = [False] * len(pairs)
+        cand = []
+        for i, (a, x) in enumerate(pairs):
+            na, nx = self.nodes[a], self.nodes[x]
+            if np.linalg.norm(nx.p - na.p) < 1e-6:
+                continue
+            if check_planar:  # (4) in the frames of both components, whose normals must agree
+                Ca, Cx = self.comps[self.find(na.comp)], self.comps[self.find(nx.comp)]
+                if (
+                    abs(Ca.x @ (nx.p - na.p)) >= self.params.zeta
+                    or abs(Cx.x @ (nx.p - na.p)) >= self.params.zeta
+                ):
+                    continue
+                if abs(Ca.x @ Cx.x) < NORMAL_COS:
+                    continue
+            if self.overlap(na, nx):
+                cand.append(i)
+        if not cand:
+            return result
+        A = np.array([self.nodes[pairs[i][0]].p for i in cand])
+        X = np.array([self.nodes[pairs[i][1]].p for i in cand])
+        A_opp = np.array([self.nodes[pairs[i][0]].p_opp for i in cand])
+        X_opp = np.array([self.nodes[pairs[i][1]].p_opp for i in cand])
+        t = X - A
+        pp = self.cloud.push_point(np.r_[A, X], np.r_[A_opp, X_opp], np.r_[t, -t])
+        ok = motion_cone_ok(self.cloud, self.params, pp, np.r_[t, -t])
+        m = len(cand)
+        for j, i in enumerate(cand):
+            a, x = pairs[i]
+            added = False
+            if ok[j]:
+                added |= self._add_edge(a, x, pp[j])
+            if ok[m + j]:
+                added |= self._add_edge(x, a, pp[m + j])
+            if added or (a, x) in self.edges or (x, a) in self.edges:
+                self._merge(self.nodes[a].comp, self.nodes[x].comp)
+                result[i] = True
+        return result
+
+    # ---------- Algorithm 2 ----------
+
+    def expand_node(self, a: int, D: np.ndarray, axis: np.ndarray | None = None) -> list[list[int]]:
+        """EXPANDNODE(na, phi) for each direction row of D; returns N_x for each direction."""
+        na = self.nodes[a]
+        lam = self.params.lam_m
+        _, idx = self.cloud.nearest(na.p + self.params.le * D)  # (5)
+        pairs, owner = [], []
+        for k in range(len(D)):
+            pb = self.cloud.points[idx[k]]
+            if not self.nodes_near(pb, lam):
+                ab = axis if axis is not None else -self.cloud.normals[idx[k]]
+                self.create_nodes(pb, ab, axis)
+            Nx = [x for x in self.nodes_near(pb, lam) if x != a]
+            self._touched.extend(Nx)
+            C = self.comps[self.find(na.comp)]
+            if abs(C.x @ (pb - na.p)) < self.params.zeta:  # (4)
+                for x in Nx:
+                    self.remove_expandable_angle(self.nodes[x], D[k])
+                    pairs.append((a, x))
+                    owner.append(k)
+        joined = self.connect(pairs)
+        out = [[] for _ in range(len(D))]
+        for (_, x), k, ok in zip(pairs, owner, joined, strict=True):
+            if ok:
+                out[k].append(x)
+        return out
+
+    def expand_node_with_opposite(self, a: int, phis: np.ndarray) -> int:
+        """EXPANDNODEWITHOPPOSITE(na, phi) for all phis; returns the number of EXPANDNODE calls."""
+        na = self.nodes[a]
+        b = na.opposite
+        nb = self.nodes[b]
+        lg = unit(nb.p - na.p)
+        self.set_axis(na.comp, lg)
+        self.set_axis(nb.comp, -lg)
+        D = self.directions(na.comp, phis)
+        Na = self.expand_node(a, D, axis=lg)
+        Nb = self.expand_node(b, D, axis=-lg)
+        for xs, ys in zip(Na, Nb, strict=True):  # assignOpposites, based on Ca, Cb
+            for x in xs:
+                nx = self.nodes[x]
+                if nx.opposite is not None:
+                    continue
+                for y in ys:
+                    ny = self.nodes[y]
+                    if ny.opposite is not None:
+                        continue
+                    w = ny.p - nx.p
+                    if not self.gripper.min_opening <= np.linalg.norm(w) <= self.gripper.max_opening:
+                        continue
+                    if unit(w) @ lg < LINE_COS:
+                        continue
+                    mirrored = ny.Theta[(-np.arange(len(ny.Theta))) % len(ny.Theta)]  # theta about -lg
+                    if np.any(mirrored & nx.Theta):
+                        nx.opposite, ny.opposite = y, x
+                        break
+        return 2 * len(phis)
+
+    def approach_goal(self, new: list[int], tasks: list[TaskNodes]) -> None:
+        """Final approach (beyond the paper): nodes near a desired node try a direct edge to it."""
+        if not self.params.final_approach:
+            return
+        R = self.params.goal_radius_m
+        for t in tasks:
+            for d in (t.nd1, t.nd2):
+                pd = self.nodes[d].p
+                pairs = []
+                for x in new:
+                    nx = self.nodes[x]
+                    if x in self.desired or np.linalg.norm(nx.p - pd) >= R or (x, d) in self.edges:
+                        continue
+                    if nx.a @ self.nodes[d].a < LINE_COS:
+                        continue
+                    pairs.append((x, d))
+                if pairs:
+                    self.connect(pairs)
+
+    # ---------- Algorithm 1 ----------
+
+    def add_task(self, Gi: Grasp, Gd: Grasp) -> TaskNodes:
+        """Lines 1-8 of Algorithm 1: the nodes of Gi and Gd, ni1 queued first; reuse of the stored graph."""
+        toward = Gd.g1 - Gi.g1
+        toward = toward - (toward @ Gi.line) * Gi.line
+        ni1, ni2 = self.grasp_nodes(Gi, desired=False, toward=toward)
+        nd1, nd2 = self.grasp_nodes(Gd, desired=True)
+        task = TaskNodes(ni1, ni2, nd1, nd2)
+        self.queue.appendleft(ni1)
+        # reuse: connect the new nodes to stored nodes within le (the same tests as any edge)
+        for n in (ni1, ni2, nd1, nd2):
+            near = [
+                x for x in self.nodes_near(self.nodes[n].p, self.params.le) if x not in (ni1, ni2, nd1, nd2)
+            ]
+            near = [x for x in near if self.nodes[x].a @ self.nodes[n].a > LINE_COS]
+            if near:
+                self.connect([(n, x) for x in near])
+        return task
+
+    def reachable(self, task: TaskNodes) -> bool:
+        """Necessary condition for a solution: Ci1 = Cd1 and Ci2 = Cd2."""
+        return self.comp_of(task.ni1) == self.comp_of(task.nd1) and self.comp_of(task.ni2) == self.comp_of(
+            task.nd2
+        )
+
+    def grow(self, task: TaskNodes, solved, max_it: int | None = None) -> GrowStats:
+        """The loop of Algorithm 1 (FIFO), stopping once solved() holds or after max_it iterations."""
+        st = GrowStats()
+        max_it = self.params.max_it if max_it is None else max_it
+        if self.reachable(task) and solved():
+            st.reached = True
+            return st
+        while self.queue and st.iterations < max_it:
+            n = self.queue.popleft()
+            if n in self.visited or n in self.desired:
+                continue
+            st.iterations += 1
+            self.visited.add(n)
+            node = self.nodes[n]
+            phis = np.flatnonzero(node.Phi)
+            self._touched = []
+            if len(phis):
+                if node.opposite is not None and node.opposite not in self.desired:
+                    st.expansions += self.expand_node_with_opposite(n, phis)
+                    self.visited.add(node.opposite)
+                else:
+                    self.expand_node(n, self.directions(node.comp, phis))
+                    st.expansions += len(phis)
+                node.Phi[:] = False
+            self.approach_goal(sorted(set(self._touched)), [task])
+            if self.reachable(task) and solved():
+                st.reached = True
+                break
+        return st

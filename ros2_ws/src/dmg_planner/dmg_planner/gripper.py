@@ -1,0 +1,148 @@
+"""GripperModel: the YuMi SmartGripper as finger and palm boxes, and Theta(p) against a cloud.
+
+Gripper frame at a grasp: origin at finger 1's contact g1, y along the grasp line towards finger 2,
+z the approach direction (palm towards fingertips), x = y cross z. Finger i is a box of
+finger_width (x) by finger_depth (y, outside the object) by finger_length (z, from the tip back
+towards the palm). The palm (and the arm behind it) fills everything farther back than the usable
+finger length minus palm_margin, palm_width wide in x and palm_depth deep in y (the 2018 DMG's rule:
+an angle is lost when the object reaches farther than the finger length minus 2 mm).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from dmg_planner.exceptions import ParameterError
+
+
+def gripper_yaml_path() -> Path:
+    """Path of robots/yumi/config/gripper.yaml (via the yumi_description package)."""
+    import yumi_description
+
+    return Path(yumi_description.__file__).parent.parent / "config" / "gripper.yaml"
+
+
+@dataclass
+class GripperModel:
+    """Parallel gripper sizes [m] (defaults: robots/yumi/config/gripper.yaml)."""
+
+    finger_length: float = 0.040
+    finger_width: float = 0.022
+    finger_depth: float = 0.008
+    max_opening: float = 0.070
+    min_opening: float = 0.002
+    palm_width: float = 0.069
+    palm_depth: float = 0.083
+    contact_tol: float = 0.002
+    palm_margin: float = 0.002
+
+    @classmethod
+    def from_config(cls, contact_tol: float = 0.002, palm_margin: float = 0.002) -> GripperModel:
+        """The YuMi gripper as robots/yumi/config/gripper.yaml describes it."""
+        try:
+            from yumi_description import load_config  # type: ignore[attr-defined]
+
+            cfg = load_config("gripper")
+        except ImportError:
+            cfg = yaml.safe_load(gripper_yaml_path().read_text())
+        keys = ("finger_length", "finger_width", "finger_depth", "max_opening", "min_opening")
+        keys += ("palm_width", "palm_depth")
+        missing = [k for k in keys if k not in cfg]
+        if missing:
+            raise ParameterError(f"gripper config lacks {missing}")
+        return cls(**{k: float(cfg[k]) for k in keys}, contact_tol=contact_tol, palm_margin=palm_margin)
+
+    @property
+    def palm_clearance(self) -> float:
+        """How far behind the fingertip the object may reach before the palm collides [m]."""
+        return self.finger_length - self.palm_margin
+
+    def free_angles(
+        self, P: np.ndarray, p: np.ndarray, a: np.ndarray, r: np.ndarray, width: float, n_theta: int
+    ) -> np.ndarray:
+        """Theta(p) on a grid of n_theta angles: True where the gripper is free of the points P.
+
+        p is finger 1's contact, a the unit grasp line towards finger 2 (width away), r the angle-zero
+        approach direction; angle theta has approach z = cos(theta) r + sin(theta) (a x r).
+        """
+        step = 2 * np.pi / n_theta
+        d = P - p
+        y = d @ a
+        u, v = d @ r, d @ np.cross(a, r)
+        rho = np.hypot(u, v)
+        psi = np.arctan2(v, u)
+        c, fl = self.palm_clearance, self.finger_length
+        hw_p, hw_f = self.palm_width / 2, self.finger_width / 2
+        eps = self.contact_tol
+        palm = (rho > c) & (np.abs(y - width / 2) < self.palm_depth / 2)
+        beta_p = np.minimum(
+            np.arccos(np.clip(c / np.maximum(rho[palm], 1e-12), -1, 1)),
+            np.arcsin(np.clip(hw_p / np.maximum(rho[palm], 1e-12), 0, 1)),
+        )
+        slab = ((y < -eps) & (y > -self.finger_depth)) | ((y > width + eps) & (y < width + self.finger_depth))
+        finger = slab & (rho <= np.hypot(fl, hw_f))
+        beta_f = np.arcsin(np.clip(hw_f / np.maximum(rho[finger], 1e-12), 0, 1))
+        centre = np.r_[psi[palm], psi[finger]] + np.pi  # the point lies behind the approach direction
+        beta = np.r_[beta_p, beta_f]
+        free = np.ones(n_theta, bool)
+        if len(beta) == 0:
+            return free
+        k_lo = np.ceil((centre - beta) / step - 1e-9).astype(int)
+        k_hi = np.floor((centre + beta) / step + 1e-9).astype(int)
+        keep = k_hi >= k_lo
+        k_lo, k_hi = k_lo[keep], k_hi[keep]
+        if len(k_lo) == 0:
+            return free
+        if np.any(k_hi - k_lo + 1 >= n_theta):
+            return np.zeros(n_theta, bool)
+        shift = np.floor_divide(k_lo, n_theta) * n_theta
+        k_lo, k_hi = k_lo - shift, k_hi - shift
+        diff = np.zeros(2 * n_theta + 1, int)
+        np.add.at(diff, k_lo, 1)
+        np.add.at(diff, k_hi + 1, -1)
+        blocked = np.cumsum(diff)[: 2 * n_theta]
+        blocked = blocked[:n_theta] + blocked[n_theta:]
+        return blocked == 0
+
+    def collisions(self, P: np.ndarray, g1: np.ndarray, R: np.ndarray, width: float) -> int:
+        """Number of points P inside the gripper at finger-1 contact g1, orientation R (columns x y z)."""
+        d = (P - g1) @ R
+        x, y, z = d[:, 0], d[:, 1], d[:, 2]
+        eps, fl = self.contact_tol, self.finger_length
+        in_finger = (np.abs(x) < self.finger_width / 2) & (z > -fl) & (z < 0)
+        f1 = in_finger & (y < -eps) & (y > -self.finger_depth)
+        f2 = in_finger & (y > width + eps) & (y < width + self.finger_depth)
+        palm = (
+            (np.abs(x) < self.palm_width / 2)
+            & (np.abs(y - width / 2) < self.palm_depth / 2)
+            & (z < -self.palm_clearance)
+        )
+        return int(np.count_nonzero(f1 | f2 | palm))
+
+
+def theta_runs(free: np.ndarray) -> list[np.ndarray]:
+    """Split a circular boolean angle set into its disjoint runs (each a bool mask)."""
+    n = len(free)
+    if free.all():
+        return [free.copy()]
+    if not free.any():
+        return []
+    start = int(np.argmin(free))  # a blocked bin: runs never wrap past it
+    rolled = np.roll(free, -start)
+    runs, k = [], 0
+    while k < n:
+        if rolled[k]:
+            j = k
+            while j < n and rolled[j]:
+                j += 1
+            m = np.zeros(n, bool)
+            m[k:j] = True
+            runs.append(np.roll(m, start))
+            k = j
+        else:
+            k += 1
+    return runs

@@ -1,0 +1,177 @@
+"""Planner core against geometry one can check by hand on a box (object frame: grasp across y)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dmg_planner.cloud import ObjectCloud
+from dmg_planner.dmg import motion_cone_ok
+from dmg_planner.exceptions import CloudError, GraspError
+from dmg_planner.geometry import axis_angle_matrix, err_o_percent, matrix_to_quat, reference_direction
+from dmg_planner.grasp import Grasp
+from dmg_planner.gripper import GripperModel, theta_runs
+from dmg_planner.params import DMGParams
+from dmg_planner.planner import new_dmg, plan
+from dmg_planner.replay import replay
+
+from .helpers import box_cloud, prism_cloud
+
+Y = np.array([0.0, 1.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def box():
+    return box_cloud(6000)
+
+
+@pytest.fixture(scope="module")
+def gripper():
+    return GripperModel.from_config()
+
+
+def theta_at(cloud, gripper, x, z):
+    """Theta of finger 1 on the -y face at (x, z); bin k is approach cos(10k) z + sin(10k) x."""
+    p = np.array([x, -0.015, z])
+    return gripper.free_angles(cloud.collision_points, p, Y, reference_direction(Y)[0], 0.030, 36)
+
+
+def test_err_o_of_90_degrees_is_54_1():
+    q = matrix_to_quat(axis_angle_matrix([0, 0, 1], np.pi / 2))
+    assert err_o_percent([1, 0, 0, 0], q) == pytest.approx(54.1, abs=0.05)
+    assert err_o_percent(q, -q) == pytest.approx(0.0)
+
+
+def test_theta_at_the_centre_keeps_the_palm_off_the_long_sides(box, gripper):
+    free = theta_at(box, gripper, 0.0, 0.0)
+    # palm towards -z or +z: the face reaches 36.6 mm < 38 mm behind the fingertip -> free
+    assert free[0] and free[18]
+    # palm towards -x or +x: 44.6 mm of face behind the fingertip -> blocked
+    assert not free[9] and not free[27]
+    assert len(theta_runs(free)) == 2
+
+
+def test_theta_near_an_edge_opens_towards_the_edge(box, gripper):
+    free = theta_at(box, gripper, 0.040, 0.0)
+    assert free[27]  # approach -x, palm over the near edge (4.6 mm of face)
+    assert not free[9]  # approach +x, palm over 84.6 mm of face
+    assert free.sum() > theta_at(box, gripper, 0.0, 0.0).sum()
+
+
+def test_push_point_on_the_opposite_face_and_motion_cone(box):
+    params = DMGParams()
+    p1, p2 = np.array([[0.0, -0.015, 0.0]]), np.array([[0.0, 0.015, 0.0]])
+    t = np.array([[0.012, 0.0, 0.0]])
+    pp = box.push_point(p1, p2, t)
+    assert pp[0] >= 0
+    assert box.points[pp[0], 0] == pytest.approx(-0.0446, abs=0.002)
+    assert box.normals[pp[0]] @ np.array([-1.0, 0, 0]) > 0.99
+    assert motion_cone_ok(box, params, pp, t)[0]
+    diag = np.array([[0.012, 0.0, 0.012]])
+    pp_d = box.push_point(p1, p2, diag)  # hits the -z face: |n . t| = 0.71 < tnp = 0.8
+    assert box.points[pp_d[0], 2] == pytest.approx(-0.03655, abs=0.002)
+    assert not motion_cone_ok(box, params, pp_d, diag)[0]
+    assert motion_cone_ok(box, params.replace(tnp=0.7), pp_d, diag)[0]
+
+
+def test_opposite_point_is_across_the_box(box):
+    j = box.opposite(np.array([[0.01, -0.015, 0.01]]), Y, 0.07)[0]
+    assert box.points[j, 1] == pytest.approx(0.015, abs=1e-6)
+    assert np.hypot(box.points[j, 0] - 0.01, box.points[j, 2] - 0.01) < box.hit_radius
+
+
+def test_edge_exists_in_one_direction_only():
+    # left side vertical (normal -x), right side slanted 50 degrees (|n . x| = 0.77 < 0.8)
+    cloud = prism_cloud([(-0.04, -0.03), (0.04, -0.03), (-0.01, 0.03), (-0.04, 0.03)], 0.030)
+    dmg = new_dmg(cloud)
+    A = dmg.create_nodes(np.array([-0.010, -0.015, 0.0]), Y)
+    B = dmg.create_nodes(np.array([0.002, -0.015, 0.0]), Y)
+    a, b = next((a, b) for a in A for b in B if dmg.overlap(a, b))  # the runs with the palm towards -z
+    assert dmg.connect([(a.id, b.id)]) == [True]
+    assert (a.id, b.id) in dmg.edges  # t = +x, pushed at the vertical face
+    assert (b.id, a.id) not in dmg.edges  # t = -x, pushed at the slanted face
+    assert dmg.comp_of(a.id) == dmg.comp_of(b.id)
+
+
+def test_components_do_not_merge_across_an_edge(gripper):
+    cube = box_cloud(6000, size=(0.03, 0.03, 0.03))
+    dmg = new_dmg(cube, DMGParams(max_it=60))
+    Gi = Grasp([0.0, -0.015, 0.0], [0.0, 0.015, 0.0], [1, 0, 0, 0])
+    # desired across x: on other faces, so the graph keeps growing over the whole cube
+    Gd = Grasp.from_frame([-0.015, 0.0, 0.005], [0.015, 0.0, 0.005], [0, 0, 1])
+    res = plan(dmg, Gi, Gd)
+    assert not res.success
+    normals = {}
+    for n in dmg.nodes:
+        normals.setdefault(dmg.comp_of(n.id), []).append(n.a)
+    axes = {tuple(np.round(np.abs(n.a))) for n in dmg.nodes}
+    assert len(axes) >= 2, "the graph should have spread to more than one pair of faces"
+    for members in normals.values():
+        A = np.abs(np.array(members))
+        assert np.all(A @ A[0] > 0.95), "a component spans faces with different normals"
+    for a, b in dmg.edges:
+        assert abs(dmg.nodes[a].a @ dmg.nodes[b].a) > 0.95
+
+
+def test_plan_on_the_box_with_a_90_degree_rotation_replays(box):
+    dmg = new_dmg(box)
+    Gi = Grasp([-0.02, -0.015, -0.01], [-0.02, 0.015, -0.01], [1, 0, 0, 0])
+    # approach -x (palm over the near +x edge), a -90 degree turn about the grasp line
+    Gd = Grasp([0.02, -0.015, 0.01], [0.02, 0.015, 0.01], matrix_to_quat(axis_angle_matrix(Y, -np.pi / 2)))
+    res = plan(dmg, Gi, Gd)
+    assert res.success, res.message
+    kinds = [m.type for m in res.motions]
+    assert "rotation" in kinds and "translation" in kinds
+    turn = sum(m.angle for m in res.motions if m.type == "rotation")
+    assert np.cos(turn) == pytest.approx(0.0, abs=0.02) and np.sin(turn) == pytest.approx(-1.0, abs=0.02)
+    rr = replay(box, dmg.gripper, Gi, Gd, res.motions)
+    assert rr.valid, rr.problems
+    assert rr.err_p_cm < 0.56 and rr.err_o_percent < 3.2
+    for m in res.motions:
+        if m.type == "translation":
+            assert abs(m.finger1[1] + 0.015) < 1e-3 and abs(m.finger2[1] - 0.015) < 1e-3
+            assert np.linalg.norm(m.push_direction) == pytest.approx(1.0)
+    # the second request on the same graph reuses it and grows nothing
+    again = plan(dmg, Gi, Gd)
+    assert again.success and again.stats["reused"] and again.stats["expansions"] == 0
+
+
+def test_bad_clouds_are_rejected():
+    with pytest.raises(CloudError):
+        ObjectCloud(np.zeros((0, 3)))
+    P = box_cloud(200).points.copy()
+    P[5, 1] = np.nan
+    with pytest.raises(CloudError):
+        ObjectCloud(P)
+    with pytest.raises(CloudError):
+        ObjectCloud(np.zeros((100, 2)))
+
+
+def test_bad_grasps_are_rejected(box):
+    with pytest.raises(GraspError, match="not unit"):
+        Grasp([0, -0.015, 0], [0, 0.015, 0], [1, 0.2, 0, 0])
+    with pytest.raises(GraspError):
+        Grasp([0, -0.015, np.nan], [0, 0.015, 0], [1, 0, 0, 0])
+    dmg = new_dmg(box)
+    off = Grasp([0, -0.05, 0], [0, 0.015, 0], [1, 0, 0, 0])
+    ok = Grasp([0, -0.015, 0], [0, 0.015, 0], [1, 0, 0, 0])
+    with pytest.raises(GraspError, match="off the object"):
+        plan(dmg, off, ok)
+    tilted = Grasp([0.01, -0.015, 0], [0.01, 0.015, 0], matrix_to_quat(axis_angle_matrix([0, 0, 1], 0.6)))
+    with pytest.raises(GraspError, match="grasp line"):
+        plan(dmg, ok, tilted)
+    wide = Grasp([0, -0.015, 0], [0, 0.075, 0], [1, 0, 0, 0])
+    with pytest.raises(GraspError):
+        plan(dmg, ok, wide)
+
+
+def test_a_pure_rotation_needs_no_translation(box):
+    dmg = new_dmg(box)
+    Gi = Grasp([0.04, -0.015, 0.0], [0.04, 0.015, 0.0], [1, 0, 0, 0])
+    Gd = Grasp(Gi.g1, Gi.g2, matrix_to_quat(axis_angle_matrix(Y, np.radians(-90))))  # palm over the +x edge
+    res = plan(dmg, Gi, Gd)
+    assert res.success, res.message
+    assert [m.type for m in res.motions] == ["rotation"]
+    assert res.motions[0].angle == pytest.approx(-np.pi / 2)  # the way that stays inside Theta
+    rr = replay(box, dmg.gripper, Gi, Gd, res.motions)
+    assert rr.valid and rr.err_o_percent < 0.1
