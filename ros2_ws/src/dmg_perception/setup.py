@@ -12,6 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
+    package_data={package_name: ["weights/*.pt"]},
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="dmg developers",
@@ -19,6 +20,10 @@ setup(
     description="Kinect depth to a completed object cloud: robot self-filter, segmentation, learned shape prior.",
     license="BSD-3-Clause",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "perception_node = dmg_perception.perception_node:main",
+            "dmg-complete = dmg_perception.complete_cli:main",
+            "dmg-train-shape-prior = dmg_perception.train_shape_prior:main",
+        ],
     },
 )

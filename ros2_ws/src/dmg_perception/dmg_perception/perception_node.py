@@ -1,0 +1,195 @@
+"""perception_node: Kinect depth + camera_info + joint_states -> filtered depth, mask, Pv, Po; ~/complete_shape.
+
+A thin rclpy adapter over dmg_perception.pipeline and dmg_perception.completion. Each depth image
+is matched to the joint state nearest its stamp (within max_stamp_skew); the robot is filtered
+out, the held object segmented into the gripper frame (Pv), and at most every completion_period
+seconds completed with the shape prior (Po). Bad input is logged and skipped, never fatal.
+"""
+
+from __future__ import annotations
+
+import bisect
+import collections
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
+
+from dmg_msgs.srv import CompleteShape
+from dmg_perception.camera import Camera
+from dmg_perception.cloud_msg import cloud_to_msg, fill_image, image_to_depth, msg_to_xyz, xyz_columns
+from dmg_perception.completion import CompletionSettings, ShapeCompleter
+from dmg_perception.exceptions import PerceptionError
+from dmg_perception.pipeline import RobotView, process_frame
+from dmg_perception.segmentation import Segmenter
+from dmg_perception.self_filter import SelfFilter
+
+
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+class PerceptionNode(Node):
+    """Self-filter, segmentation and shape completion of the object held by one gripper."""
+
+    def __init__(self):
+        super().__init__("perception")
+        d = CompletionSettings()
+        p = {
+            "depth_topic": "/kinect/depth/image_raw",
+            "camera_info_topic": "/kinect/depth/camera_info",
+            "joint_states_topic": "/joint_states",
+            "camera_frame": "kinect_depth_optical_frame",
+            "gripper_frame": "gripper_r_tcp",
+            "object_frame": "object",
+            "object_class": "hammer",
+            "beta": d.beta,
+            "iterations": d.iterations,
+            "pose_search": d.pose_search,
+            "weights": "",
+            "margin": 0.05,
+            "gripper_margin": 0.006,
+            "padding": 0.01,
+            "max_stamp_skew": 0.05,
+            "completion_period": 2.0,
+            "skip_links": ["table"],
+        }
+        for k, v in p.items():
+            self.declare_parameter(k, v)
+        g = lambda k: self.get_parameter(k).value  # noqa: E731
+        self.robot = RobotView(g("camera_frame"), g("gripper_frame"), tuple(g("skip_links")))
+        self.completer = ShapeCompleter(weights=g("weights") or None)
+        self.segmenter = Segmenter()
+        self.camera: Camera | None = None
+        self.self_filter: SelfFilter | None = None
+        self.joint_stamps: collections.deque = collections.deque(maxlen=200)
+        self.joint_msgs: collections.deque = collections.deque(maxlen=200)
+        self.last_completion = -np.inf
+        self.pub_depth = self.create_publisher(Image, "~/filtered_depth", 5)
+        self.pub_mask = self.create_publisher(Image, "~/mask", 5)
+        self.pub_pv = self.create_publisher(PointCloud2, "~/visible_cloud", 5)
+        self.pub_po = self.create_publisher(PointCloud2, "~/completed_cloud", 5)
+        self.create_subscription(CameraInfo, g("camera_info_topic"), self.on_camera_info, 5)
+        self.create_subscription(JointState, g("joint_states_topic"), self.on_joint_state, 50)
+        self.create_subscription(Image, g("depth_topic"), self.on_depth, qos_profile_sensor_data)
+        self.create_service(CompleteShape, "~/complete_shape", self.on_complete_shape)
+        self.get_logger().info(f"perception ready: classes {', '.join(self.completer.classes)}")
+
+    def param(self, name: str):
+        return self.get_parameter(name).value
+
+    def on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            camera = Camera.from_k(msg.width, msg.height, list(msg.k))
+        except (PerceptionError, ValueError) as e:
+            self.get_logger().warn(f"camera_info ignored: {e}")
+            return
+        if camera != self.camera:
+            self.camera = camera
+            self.self_filter = SelfFilter(
+                camera, self.param("margin"), self.param("gripper_margin"), self.param("padding")
+            )
+
+    def on_joint_state(self, msg: JointState) -> None:
+        t = stamp_seconds(msg.header.stamp)
+        if self.joint_stamps and t < self.joint_stamps[-1]:
+            self.joint_stamps.clear()
+            self.joint_msgs.clear()
+        self.joint_stamps.append(t)
+        self.joint_msgs.append(msg)
+
+    def joint_state_at(self, t: float) -> JointState | None:
+        """The buffered joint state nearest to time t, if within max_stamp_skew."""
+        stamps = list(self.joint_stamps)
+        if not stamps:
+            return None
+        i = bisect.bisect_left(stamps, t)
+        best = min((j for j in (i - 1, i) if 0 <= j < len(stamps)), key=lambda j: abs(stamps[j] - t))
+        return self.joint_msgs[best] if abs(stamps[best] - t) <= self.param("max_stamp_skew") else None
+
+    def on_depth(self, msg: Image) -> None:
+        try:
+            self.process(msg)
+        except (PerceptionError, ValueError, KeyError) as e:
+            self.get_logger().warn(f"depth frame skipped: {e}", throttle_duration_sec=2.0)
+
+    def process(self, msg: Image) -> None:
+        if self.camera is None:
+            raise PerceptionError("no camera_info yet")
+        js = self.joint_state_at(stamp_seconds(msg.header.stamp))
+        if js is None:
+            raise PerceptionError("no joint state within max_stamp_skew of the depth image")
+        raw, encoding = image_to_depth(msg)
+        q = self.robot.configuration(js.name, js.position)
+        world_T_camera, world_T_gripper, shapes = self.robot.poses(q)
+        r = process_frame(
+            raw,
+            encoding,
+            self.camera,
+            world_T_camera,
+            world_T_gripper,
+            shapes,
+            self.self_filter,
+            self.segmenter,
+        )
+        stamp, cam_frame = msg.header.stamp, msg.header.frame_id or self.param("camera_frame")
+        self.pub_depth.publish(fill_image(Image(), r.depth, "32FC1", cam_frame, stamp))
+        self.pub_mask.publish(fill_image(Image(), r.mask.astype(np.uint8) * 255, "mono8", cam_frame, stamp))
+        if r.Pv is None:
+            raise PerceptionError(r.message)
+        frame = self.param("object_frame")
+        self.pub_pv.publish(cloud_to_msg(PointCloud2(), xyz_columns(r.Pv), frame, stamp))
+        now = stamp_seconds(stamp)
+        period = self.param("completion_period")
+        if period > 0 and now - self.last_completion >= period:
+            self.last_completion = now
+            c = self.complete(r.Pv, self.param("object_class"), 0.0, 0)
+            self.pub_po.publish(cloud_to_msg(PointCloud2(), xyz_columns(c.Po, c.normals, c.f), frame, stamp))
+
+    def complete(self, Pv: np.ndarray, object_class: str, beta: float, iterations: int):
+        return self.completer.complete(
+            Pv,
+            object_class or self.param("object_class"),
+            beta=beta if beta > 0 else self.param("beta"),
+            iterations=iterations if iterations > 0 else self.param("iterations"),
+            pose_search=self.param("pose_search"),
+        )
+
+    def on_complete_shape(self, request: CompleteShape.Request, response: CompleteShape.Response):
+        try:
+            Pv = msg_to_xyz(request.partial)
+            c = self.complete(Pv, request.object_class, request.beta, request.iterations)
+        except (PerceptionError, ValueError, KeyError) as e:
+            response.success, response.message = False, str(e)
+            return response
+        frame = request.partial.header.frame_id or self.param("object_frame")
+        cloud_to_msg(
+            response.completed, xyz_columns(c.Po, c.normals, c.f), frame, request.partial.header.stamp
+        )
+        response.success = True
+        response.message = f"completed in {c.seconds:.2f} s"
+        response.visible_points = c.n_visible
+        response.reconstructed_points = len(c.Pr)
+        return response
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PerceptionNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()
