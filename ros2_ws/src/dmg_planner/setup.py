@@ -21,6 +21,7 @@ setup(
     entry_points={
         "console_scripts": [
             "planner_node = dmg_planner.planner_node:main",
+            "dmg-plan = dmg_planner.cli:main",
         ],
     },
 )

@@ -249,41 +249,48 @@ class OnlineDMG:
             made.append(node)
         return made
 
-    def grasp_nodes(self, G: Grasp, desired: bool, toward: np.ndarray | None = None) -> tuple[int, int]:
-        """Nodes n1, n2 of a grasp (Sec. IV-B): grasp line as normal, f = 1, opposite of each other."""
-        d1, _ = self.cloud.nearest(G.g1)
-        d2, _ = self.cloud.nearest(G.g2)
+    def check_grasp(self, G: Grasp, desired: bool) -> list[np.ndarray]:
+        """GraspError unless G lies on the object, fits the gripper and (if desired) is free; its Thetas."""
+        d, _ = self.cloud.nearest(np.array([G.g1, G.g2]))
         tol = max(0.003, 3 * self.cloud.spacing)
-        for name, d in (("g1", d1[0]), ("g2", d2[0])):
-            if d > tol:
-                raise GraspError(f"{name} is {d * 1000:.1f} mm off the object (at most {tol * 1000:.1f} mm)")
+        for name, di in (("g1", d[0]), ("g2", d[1])):
+            if di > tol:
+                raise GraspError(f"{name} is {di * 1000:.1f} mm off the object (at most {tol * 1000:.1f} mm)")
         if not self.gripper.min_opening <= G.width <= self.gripper.max_opening + 1e-9:
             raise GraspError(
                 f"opening {G.width * 1000:.1f} mm outside the gripper's range "
                 f"[{self.gripper.min_opening * 1000:.0f}, {self.gripper.max_opening * 1000:.0f}] mm"
             )
         G.check_line()
+        thetas = []
+        for name, p, a in (("g1", G.g1, G.line), ("g2", G.g2, -G.line)):
+            r = reference_direction(a)[0]
+            k = self.angle_bin_raw(a, r, G.R[:, 2])
+            Theta = next((m for m in theta_runs(self._theta(p, a, r, G.width)) if m[k]), None)
+            if Theta is None and desired:
+                raise GraspError(
+                    f"the desired grasp is not free: at {name} the gripper would touch the object "
+                    "at the desired orientation"
+                )
+            if Theta is None:  # the initial gripper touches the cloud here (noise): keep its own angle
+                Theta = np.zeros(self.params.n_theta, bool)
+                Theta[k] = True
+            thetas.append(Theta)
+        return thetas
+
+    def grasp_nodes(
+        self, G: Grasp, desired: bool, toward: np.ndarray | None = None, thetas: list | None = None
+    ) -> tuple[int, int]:
+        """Nodes n1, n2 of a grasp (Sec. IV-B): grasp line as normal, f = 1, opposite of each other."""
+        thetas = thetas if thetas is not None else self.check_grasp(G, desired)
         p1, p2 = G.g1, G.g2
         if desired and not self.params.final_approach:  # the paper: nodes lie on cloud points
             p1 = self.cloud.points[self.cloud.nearest(G.g1)[1][0]]
             p2 = self.cloud.points[self.cloud.nearest(G.g2)[1][0]]
         lg = G.line
-        z = G.R[:, 2]
         ids = []
-        for p, q, a in ((p1, p2, lg), (p2, p1, -lg)):
+        for p, q, a, Theta in ((p1, p2, lg, thetas[0]), (p2, p1, -lg, thetas[1])):
             r = reference_direction(a)[0]
-            free = self._theta(p, a, r, G.width)
-            runs = theta_runs(free)
-            k = self.angle_bin_raw(a, r, z)
-            Theta = next((m for m in runs if m[k]), None)
-            if Theta is None and desired:
-                raise GraspError(
-                    f"the desired grasp is not free: at {'g1' if a is lg else 'g2'} the gripper would touch "
-                    "the object at the desired orientation"
-                )
-            if Theta is None:  # the initial gripper touches the cloud here (noise): keep its own angle
-                Theta = np.zeros(self.params.n_theta, bool)
-                Theta[k] = True
             y = None if toward is None or np.linalg.norm(toward) < 1e-9 else toward
             c = self._new_component(a, y, fixed=True)
             node = self._add_node(p, a, r, Theta, q, G.width, 1.0, c)
@@ -435,10 +442,17 @@ class OnlineDMG:
 
     def add_task(self, Gi: Grasp, Gd: Grasp) -> TaskNodes:
         """Lines 1-8 of Algorithm 1: the nodes of Gi and Gd, ni1 queued first; reuse of the stored graph."""
+        thetas_i = self.check_grasp(Gi, desired=False)  # validate both before changing the graph
+        thetas_d = self.check_grasp(Gd, desired=True)
         toward = Gd.g1 - Gi.g1
         toward = toward - (toward @ Gi.line) * Gi.line
-        ni1, ni2 = self.grasp_nodes(Gi, desired=False, toward=toward)
-        nd1, nd2 = self.grasp_nodes(Gd, desired=True)
+        reused_i, reused_d = self.stored_grasp_nodes(Gi), self.stored_grasp_nodes(Gd)
+        if reused_i is not None:
+            ni1, ni2 = reused_i
+            self.desired -= {ni1, ni2}  # a stored desired node becomes a start: it may be expanded now
+        else:
+            ni1, ni2 = self.grasp_nodes(Gi, desired=False, toward=toward, thetas=thetas_i)
+        nd1, nd2 = reused_d if reused_d is not None else self.grasp_nodes(Gd, desired=True, thetas=thetas_d)
         task = TaskNodes(ni1, ni2, nd1, nd2)
         self.queue.appendleft(ni1)
         # reuse: connect the new nodes to stored nodes within le (the same tests as any edge)
@@ -450,6 +464,18 @@ class OnlineDMG:
             if near:
                 self.connect([(n, x) for x in near])
         return task
+
+    def stored_grasp_nodes(self, G: Grasp) -> tuple[int, int] | None:
+        """Stored opposite nodes at G's contacts (within 1 mm) whose Theta holds G's angle, if any."""
+        z = G.R[:, 2]
+        for x in self.nodes_near(G.g1, 0.001):
+            n1 = self.nodes[x]
+            if n1.opposite is None or n1.a @ G.line < LINE_COS or not n1.Theta[self.angle_bin(n1, z)]:
+                continue
+            n2 = self.nodes[n1.opposite]
+            if np.linalg.norm(n2.p - G.g2) < 0.001 and n2.Theta[self.angle_bin(n2, z)]:
+                return x, n2.id
+        return None
 
     def reachable(self, task: TaskNodes) -> bool:
         """Necessary condition for a solution: Ci1 = Cd1 and Ci2 = Cd2."""
@@ -486,3 +512,63 @@ class OnlineDMG:
                 st.reached = True
                 break
         return st
+
+    # ---------- incremental update (beyond the paper) ----------
+
+    def updated(self, cloud: ObjectCloud) -> OnlineDMG:
+        """A new DMG on a new cloud of the same object that keeps what the new cloud confirms.
+
+        A node stays when the new cloud has a point at it with a matching normal, its opposite point
+        is still there and some of its Theta is still free (Theta shrinks to what is free now); f comes
+        from the new cloud. An edge stays when both ends stay and its push point, cast again against
+        the new cloud, still passes (3); g is recomputed. Components are rebuilt from the kept edges.
+        Nodes next to a dropped node are queued to be expanded again. `self` is left unchanged.
+        """
+        new = OnlineDMG(cloud, self.gripper, self.params)
+        if not self.nodes:
+            return new
+        tol = max(0.003, 3 * cloud.spacing)
+        X = np.array([n.p for n in self.nodes])
+        Xo = np.array([n.p_opp for n in self.nodes])
+        d, j = cloud.nearest(X)
+        do, _ = cloud.nearest(Xo)
+        A = np.array([n.a for n in self.nodes])
+        normal_ok = np.sum(cloud.normals[j] * -A, axis=1) > NORMAL_COS
+        old_to_new: dict[int, int] = {}
+        for n in self.nodes:
+            i = n.id
+            if d[i] > tol or do[i] > tol or not (normal_ok[i] or i in self.desired):
+                continue
+            Theta = n.Theta & new._theta(n.p, n.a, n.r, n.width)
+            if not Theta.any():
+                continue
+            c = new._new_component(self.comps[self.find(n.comp)].x, fixed=self.comps[self.find(n.comp)].fixed)
+            f = 1.0 if i in self.desired else float(cloud.f[j[i]])
+            m = new._add_node(n.p, n.a, n.r, Theta, n.p_opp, n.width, f, c)
+            m.Phi = n.Phi.copy()
+            old_to_new[i] = m.id
+            if i in self.desired:
+                new.desired.add(m.id)
+        for i, k in old_to_new.items():
+            o = self.nodes[i].opposite
+            new.nodes[k].opposite = old_to_new.get(o) if o is not None else None
+        pairs = [(old_to_new[a], old_to_new[b]) for a, b in self.edges if a in old_to_new and b in old_to_new]
+        lost = {old_to_new[a] for a, b in self.edges if a in old_to_new and b not in old_to_new}
+        if pairs:
+            P1 = np.array([new.nodes[a].p for a, _ in pairs])
+            P2 = np.array([new.nodes[b].p for _, b in pairs])
+            Po = np.array([new.nodes[a].p_opp for a, _ in pairs])
+            pp = cloud.push_point(P1, Po, P2 - P1)
+            ok = motion_cone_ok(cloud, self.params, pp, P2 - P1)
+            for (a, b), k, good in zip(pairs, pp, ok, strict=True):
+                if good:
+                    new._add_edge(a, b, int(k))
+                    new._merge(new.nodes[a].comp, new.nodes[b].comp)
+                else:
+                    lost.add(a)
+        queued = {old_to_new[i] for i in self.queue if i in old_to_new}
+        new.visited = {old_to_new[i] for i in self.visited if i in old_to_new} - lost
+        for k in lost:
+            new.nodes[k].Phi[:] = True
+        new.queue = deque(sorted(queued | lost))
+        return new
