@@ -64,7 +64,7 @@ class ObjectCloud:
         sub = P[:: max(1, len(P) // 2000)]
         d, _ = self.tree.query(sub, k=2)
         self.spacing = float(max(np.median(d[:, 1]), 1e-4))
-        self.hit_radius = max(2.0 * self.spacing, 0.0015)  # a ray hits a point this close to it
+        self.hit_radius = max(3.5 * self.spacing, 0.0015)  # a ray hits a point this close to it (holes too)
         self.lo, self.hi = P.min(axis=0), P.max(axis=0)
         self.diameter = float(np.linalg.norm(self.hi - self.lo))
         # occupancy grid for ray marching, dilated by one cell so that no surface has holes
@@ -140,7 +140,7 @@ class ObjectCloud:
             (perp < self.hit_radius)
             & (along >= s_min - self.hit_radius)
             & (along <= s_max)
-            & (np.sum(self.normals[idx] * D[ray], axis=1) > 0.2)
+            & (np.sum(self.normals[idx] * D[ray], axis=1) > 0.1)
         )
         ray, idx, along = ray[ok], idx[ok], along[ok]
         if len(ray) == 0:

@@ -107,6 +107,7 @@ class OnlineDMG:
     comps: dict[int, Component] = field(default_factory=dict)
     parent: list[int] = field(default_factory=list)  # union-find over component ids
     queue: deque = field(default_factory=deque)
+    queue_single: deque = field(default_factory=deque)  # queued nodes without an opposite (see grow)
     visited: set = field(default_factory=set)
     desired: set = field(default_factory=set)  # ids of desired nodes: never expanded
 
@@ -190,13 +191,16 @@ class OnlineDMG:
         k = int(np.round(ang / (2 * np.pi / self.params.be))) % self.params.be
         n.Phi[k] = False
 
-    def nodes_near(self, q: np.ndarray, radius: float) -> list[int]:
-        """Ids of nodes within radius of q."""
+    def nodes_near(self, q: np.ndarray, radius: float, a: np.ndarray | None = None) -> list[int]:
+        """Ids of nodes within radius of q (whose grasp line agrees with a, when given)."""
         n = len(self.nodes)
         if n == 0:
             return []
         d = np.linalg.norm(self._P[:n] - q, axis=1)
-        return np.flatnonzero(d < radius).tolist()
+        ids = np.flatnonzero(d < radius).tolist()
+        if a is not None:
+            ids = [i for i in ids if self.nodes[i].a @ a > NORMAL_COS]
+        return ids
 
     def shift(self, na: Node, nb: Node) -> int:
         """Grid bins to roll Theta_a by so that it is expressed in nb's angle frame."""
@@ -366,14 +370,20 @@ class OnlineDMG:
         """EXPANDNODE(na, phi) for each direction row of D; returns N_x for each direction."""
         na = self.nodes[a]
         lam = self.params.lam_m
-        _, idx = self.cloud.nearest(na.p + self.params.le * D)  # (5)
+        target = na.p + self.params.le * D
+        _, idx = self.cloud.nearest(target)  # (5): the nearest point of Po
+        Pb = self.cloud.points[idx]
+        if self.params.surface_projection:  # beyond the paper: onto the tangent plane of that point
+            Nq = self.cloud.normals[idx]
+            Pb = target - np.sum((target - Pb) * Nq, axis=1, keepdims=True) * Nq
         pairs, owner = [], []
         for k in range(len(D)):
-            pb = self.cloud.points[idx[k]]
-            if not self.nodes_near(pb, lam):
-                ab = axis if axis is not None else -self.cloud.normals[idx[k]]
+            pb = Pb[k]
+            ab = axis if axis is not None else -self.cloud.normals[idx[k]]
+            # nodes near pb with another grasp line are other contacts (a curved or other face)
+            if not self.nodes_near(pb, lam, ab):
                 self.create_nodes(pb, ab, axis)
-            Nx = [x for x in self.nodes_near(pb, lam) if x != a]
+            Nx = [x for x in self.nodes_near(pb, lam, ab) if x != a]
             self._touched.extend(Nx)
             C = self.comps[self.find(na.comp)]
             if abs(C.x @ (pb - na.p)) < self.params.zeta:  # (4)
@@ -490,9 +500,12 @@ class OnlineDMG:
         if self.reachable(task) and solved():
             st.reached = True
             return st
-        while self.queue and st.iterations < max_it:
-            n = self.queue.popleft()
+        while (self.queue or self.queue_single) and st.iterations < max_it:
+            n = self.queue.popleft() if self.queue else self.queue_single.popleft()
             if n in self.visited or n in self.desired:
+                continue
+            if self.params.prefer_opposite and self.queue and self.nodes[n].opposite is None:
+                self.queue_single.append(n)  # nodes that carry both fingers go first
                 continue
             st.iterations += 1
             self.visited.add(n)
@@ -570,5 +583,6 @@ class OnlineDMG:
         new.visited = {old_to_new[i] for i in self.visited if i in old_to_new} - lost
         for k in lost:
             new.nodes[k].Phi[:] = True
+        queued |= {old_to_new[i] for i in self.queue_single if i in old_to_new}
         new.queue = deque(sorted(queued | lost))
         return new

@@ -29,9 +29,9 @@ class DMGParams:
     alpha: float = 0.5  # weight of the nodes' f in the edge certainty g
     f_relax: float = 0.6  # the secondary finger may leave its component where f is below this
     final_approach: bool = True  # beyond the paper: last translation to the exact desired contacts
-    goal_radius: float = (
-        0.0  # final approach: nodes this close to a desired node try an edge to it; 0: 1.5 le
-    )
+    prefer_opposite: bool = True  # beyond the paper: the FIFO serves nodes with an opposite first
+    surface_projection: bool = True  # beyond the paper: p_b of (5) moved onto its point's tangent plane
+    goal_radius: float = 0.0  # final approach: radius of edges to a desired node [m]; 0: 1.5 le
     contact_tol: float = 0.002  # cloud points closer than this outside a finger pad do not collide [m]
     palm_margin: float = 0.002  # the palm starts this much short of the usable finger length [m]
 

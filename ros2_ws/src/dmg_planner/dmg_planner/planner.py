@@ -77,7 +77,11 @@ def plan(
     path = found.get("path")
     if path is None:
         stats["time_s"] = time.perf_counter() - t0
-        why = "the queue ran empty" if not dmg.queue else f"max_it={dmg.params.max_it} reached"
+        why = (
+            "the queue ran empty"
+            if not (dmg.queue or dmg.queue_single)
+            else f"max_it={dmg.params.max_it} reached"
+        )
         return PlanResult(False, f"no path from the initial to the desired grasp ({why})", stats=stats)
     motions, final = to_motions(dmg, path, Gi, Gd)
     stats["time_s"] = time.perf_counter() - t0

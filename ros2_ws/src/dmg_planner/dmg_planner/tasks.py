@@ -2,7 +2,9 @@
 
 A task picks an initial grasp (a contact, its opposite point along the inward normal, an approach
 angle in Theta), then a desired grasp on the same pair of faces, 1.8 to 7.8 cm away, turned by 0 to
-90 degrees about the grasp line, whose gripper is free of the object. Everything is then expressed in
+90 degrees about the grasp line, whose gripper is free of the object, and such that both fingers
+could slide straight from one to the other on their faces with the gripper free somewhere along the
+way (so that a solution exists in principle, as in the paper's tasks). Everything is then expressed in
 the object frame: the gripper frame at the initial grasp (origin midway between the fingertips).
 """
 
@@ -53,6 +55,29 @@ def grasp_at(
     return (p, p + w * a, free) if free.any() else None
 
 
+def straight_slide_exists(cloud: ObjectCloud, gripper: GripperModel, gi, gd) -> bool:
+    """Whether both fingers can slide straight from grasp gi to gd on their faces with the gripper free.
+
+    gi, gd are (g1, g2, free angles) of grasp_at. Samples every 4 mm: both contacts on the cloud with
+    the face's normal, and some free gripper angle at each sample. Makes tasks whose solution exists.
+    """
+    n = -(gi[1] - gi[0]) / np.linalg.norm(gi[1] - gi[0])  # outward normal of finger 1's face
+    k = max(2, int(np.ceil(np.linalg.norm(gd[0] - gi[0]) / 0.004)) + 1)
+    s = np.linspace(0, 1, k)[:, None]
+    for a, b, normal in ((gi[0], gd[0], n), (gi[1], gd[1], -n)):
+        S = a + s * (b - a)
+        d, j = cloud.nearest(S)
+        if np.any(d > cloud.hit_radius) or np.any(cloud.normals[j] @ normal < np.cos(np.radians(10))):
+            return False
+    S1, S2 = gi[0] + s * (gd[0] - gi[0]), gi[1] + s * (gd[1] - gi[1])
+    a = -n
+    r = reference_direction(a)[0]
+    return all(
+        gripper.free_angles(cloud.collision_points, p1, a, r, float(np.linalg.norm(p2 - p1)), N_THETA).any()
+        for p1, p2 in zip(S1, S2, strict=True)
+    )
+
+
 def _grasp(g1, g2, theta: float) -> Grasp:
     a = (g2 - g1) / np.linalg.norm(g2 - g1)
     r = reference_direction(a)[0]
@@ -93,7 +118,7 @@ def make_task(
         Gi = _grasp(gi[0], gi[1], theta_i)
         for j in rng.choice(cands, size=min(20, len(cands)), replace=False):
             gd = grasp_at(cloud, gripper, int(j))
-            if gd is None:
+            if gd is None or not straight_slide_exists(cloud, gripper, gi, gd):
                 continue
             # a desired angle within max_rot_deg of the initial one, free at its exact value
             delta = np.radians(rng.uniform(-max_rot_deg, max_rot_deg))
