@@ -120,7 +120,7 @@ class ObjectCloud:
         R = len(O)
         if R == 0:
             return np.zeros(0, int)
-        step = self.cell / 2
+        step = 0.75 * self.cell  # the grid is dilated by a cell: no surface is stepped over
         s = np.arange(s_min, s_max + step, step)
         S = O[:, None, :] + s[None, :, None] * D[:, None, :]  # (R, K, 3)
         ijk = np.floor((S - self.grid_origin) / self.cell).astype(int)

@@ -16,7 +16,7 @@ import numpy as np
 
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import GraspError
-from dmg_planner.geometry import angle_about, reference_direction, unit
+from dmg_planner.geometry import angle_about, cross3, reference_direction, unit
 from dmg_planner.grasp import Grasp
 from dmg_planner.gripper import GripperModel, theta_runs
 from dmg_planner.params import DMGParams
@@ -182,12 +182,12 @@ class OnlineDMG:
         """Unit directions R_x(phi) y of component c's frame for the expansion angle indices phis."""
         C = self.comps[self.find(c)]
         ang = 2 * np.pi * np.asarray(phis) / self.params.be
-        return np.cos(ang)[:, None] * C.y + np.sin(ang)[:, None] * np.cross(C.x, C.y)
+        return np.cos(ang)[:, None] * C.y + np.sin(ang)[:, None] * cross3(C.x, C.y)
 
     def remove_expandable_angle(self, n: Node, d: np.ndarray) -> None:
         """n.removeExpandableAngle(phi + pi): drop the angle of n's component nearest to -d."""
         C = self.comps[self.find(n.comp)]
-        ang = np.arctan2(-d @ np.cross(C.x, C.y), -d @ C.y)
+        ang = np.arctan2(-d @ cross3(C.x, C.y), -d @ C.y)
         k = int(np.round(ang / (2 * np.pi / self.params.be))) % self.params.be
         n.Phi[k] = False
 
@@ -204,6 +204,8 @@ class OnlineDMG:
 
     def shift(self, na: Node, nb: Node) -> int:
         """Grid bins to roll Theta_a by so that it is expressed in nb's angle frame."""
+        if na.r @ nb.r > 0.9999 and na.a @ nb.a > 0.9999:
+            return 0
         step = 2 * np.pi / self.params.n_theta
         return int(np.round(angle_about(nb.a, nb.r, na.r) / step)) % self.params.n_theta
 
@@ -231,13 +233,17 @@ class OnlineDMG:
         self.out[nid] = []
         return node
 
-    def create_nodes(self, pb: np.ndarray, a: np.ndarray, axis: np.ndarray | None = None) -> list[Node]:
+    def create_nodes(
+        self, pb: np.ndarray, a: np.ndarray, axis: np.ndarray | None = None, j: int | None = None
+    ) -> list[Node]:
         """The nodes <pb, Theta_x> for each disjoint angle set Theta_x of a finger at pb (grasp line a).
 
-        Each gets a new (temporary) component whose x axis is `axis` (default a) and is queued.
+        Each gets a new (temporary) component whose x axis is `axis` (default a) and is queued. j is
+        the index of pb's opposite point when already cast.
         """
         r = reference_direction(a)[0]
-        j = int(self.cloud.opposite(pb, a, self.gripper.max_opening)[0])
+        if j is None:
+            j = int(self.cloud.opposite(pb, a, self.gripper.max_opening)[0])
         if j < 0:
             return []
         p_opp = self.cloud.points[j]
@@ -377,12 +383,16 @@ class OnlineDMG:
             Nq = self.cloud.normals[idx]
             Pb = target - np.sum((target - Pb) * Nq, axis=1, keepdims=True) * Nq
         pairs, owner = [], []
+        Ab = np.repeat(axis[None], len(D), axis=0) if axis is not None else -self.cloud.normals[idx]
+        # nodes near pb with another grasp line are other contacts (a curved or other face)
+        fresh = [k for k in range(len(D)) if not self.nodes_near(Pb[k], lam, Ab[k])]
+        opp = dict(
+            zip(fresh, self.cloud.opposite(Pb[fresh], Ab[fresh], self.gripper.max_opening), strict=True)
+        )
         for k in range(len(D)):
-            pb = Pb[k]
-            ab = axis if axis is not None else -self.cloud.normals[idx[k]]
-            # nodes near pb with another grasp line are other contacts (a curved or other face)
-            if not self.nodes_near(pb, lam, ab):
-                self.create_nodes(pb, ab, axis)
+            pb, ab = Pb[k], Ab[k]
+            if k in opp and not self.nodes_near(pb, lam, ab):
+                self.create_nodes(pb, ab, axis, int(opp[k]))
             Nx = [x for x in self.nodes_near(pb, lam, ab) if x != a]
             self._touched.extend(Nx)
             C = self.comps[self.find(na.comp)]

@@ -77,9 +77,14 @@ def reference_direction(a: np.ndarray) -> np.ndarray:
     return unit(r)
 
 
+def cross3(a, b) -> np.ndarray:
+    """Cross product of two 3-vectors (much faster than np.cross for single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def angle_about(a: np.ndarray, r: np.ndarray, z: np.ndarray) -> float:
     """Angle [rad, in [0, 2 pi)] of direction z about axis a, measured from r (right-hand rule)."""
-    return float(np.arctan2(np.dot(z, np.cross(a, r)), np.dot(z, r)) % (2 * np.pi))
+    return float(np.arctan2(z @ cross3(a, r), z @ r) % (2 * np.pi))
 
 
 def wrap_pi(x):

@@ -72,7 +72,10 @@ class GripperModel:
         step = 2 * np.pi / n_theta
         d = P - p
         y = d @ a
-        u, v = d @ r, d @ np.cross(a, r)
+        u, v = (
+            d @ r,
+            d @ np.array([a[1] * r[2] - a[2] * r[1], a[2] * r[0] - a[0] * r[2], a[0] * r[1] - a[1] * r[0]]),
+        )
         rho = np.hypot(u, v)
         psi = np.arctan2(v, u)
         c, fl = self.palm_clearance, self.finger_length

@@ -33,6 +33,12 @@ class Task:
     Gd: Grasp
     distance: float  # |g_i1 - g_d1| [m]
     rotation_deg: float  # rotation about the grasp line from Gi to Gd
+    shape_rot: np.ndarray  # the object frame in the shape's frame: x_object = (x_shape - shape_o) @ shape_rot
+    shape_o: np.ndarray
+
+    def to_object(self, P: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Points and normals of the same shape (its own frame) in this task's object frame."""
+        return (P - self.shape_o) @ self.shape_rot, N @ self.shape_rot
 
     def cloud(self) -> ObjectCloud:
         """The task's cloud as an ObjectCloud."""
@@ -144,7 +150,7 @@ def to_object_frame(P, N, f, Gi: Grasp, Gd: Grasp, rotation_deg: float) -> Task:
         return Grasp(tp(G.g1), tp(G.g2), matrix_to_quat(R.T @ G.R))
 
     gi, gd = tq(Gi), tq(Gd)
-    return Task(tp(P), N @ R, f, gi, gd, float(np.linalg.norm(gd.g1 - gi.g1)), rotation_deg)
+    return Task(tp(P), N @ R, f, gi, gd, float(np.linalg.norm(gd.g1 - gi.g1)), rotation_deg, R, o)
 
 
 def rotate_about_line(G: Grasp, phi: float) -> Grasp:

@@ -1,0 +1,146 @@
+"""Planner benchmarks: Table I (YCB stand-ins), scaling with cloud size and grasp distance, peer shapes.
+
+    nice .venv/bin/python bench/bench_planner.py table1 [--n 15 --points 20000 --seed 0]
+    nice .venv/bin/python bench/bench_planner.py scaling [--n 15 --seed 0]
+    nice .venv/bin/python bench/bench_planner.py peers [--n 10 --points 20000 --seed 0]
+
+Each task: a fresh online DMG on the task's cloud (graph building included in the time, cloud
+KD-tree and grid included), shortest criterion, full-shape parameters (Sec. V-A) unless a variant
+says otherwise, then a kinematic replay of M from Gi (err_p in cm, err_o % as in FACTS.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from dmg_perception.shapes import load_mesh, sample_mesh, ycb_shape
+from dmg_planner.cloud import ObjectCloud
+from dmg_planner.gripper import GripperModel
+from dmg_planner.params import DMGParams
+from dmg_planner.planner import new_dmg, plan
+from dmg_planner.replay import replay
+from dmg_planner.tasks import Task, make_tasks
+
+OBJECTS = ("gelatin_box", "potted_meat_can", "hammer")
+PEERS = Path("/work/shared/peer-shapes/dmg2018")
+# the paper's setting, everything beyond it switched off
+PAPER = dict(final_approach=False, prefer_opposite=False, surface_projection=False)
+
+
+def run_task(T: Task, params: DMGParams, gripper: GripperModel, points=None, normals=None) -> dict:
+    """Plan one task from scratch and replay it; the row of measurements."""
+    t0 = time.perf_counter()
+    cloud = ObjectCloud(points, normals) if points is not None else T.cloud()
+    res = plan(new_dmg(cloud, params, gripper), T.Gi, T.Gd, "shortest", t0=t0)
+    row = dict(success=res.success, time_s=res.stats["time_s"], nodes=res.stats["nodes"], distance=T.distance)
+    if res.success:
+        rr = replay(cloud, gripper, T.Gi, T.Gd, res.motions)
+        row.update(err_p=rr.err_p_cm, err_o=rr.err_o_percent, valid=rr.valid, motions=len(res.motions))
+    return row
+
+
+def summary(rows: list[dict]) -> dict:
+    ok = [r for r in rows if r["success"]]
+    t = np.array([r["time_s"] for r in rows]) * 1000
+    return dict(
+        n=len(rows),
+        err_p=np.mean([r["err_p"] for r in ok]) if ok else np.nan,
+        err_o=np.mean([r["err_o"] for r in ok]) if ok else np.nan,
+        no_solution=100 * (1 - len(ok) / len(rows)),
+        valid=sum(r.get("valid", False) for r in ok),
+        solved=len(ok),
+        p50=np.percentile(t, 50),
+        p95=np.percentile(t, 95),
+    )
+
+
+def table1(args, gripper):
+    print(
+        "| object | variant | err_p (cm) | err_o % | no solution % | replays valid | time p50 (ms) | time p95 (ms) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for name in OBJECTS:
+        P, N = ycb_shape(name).sample_surface(args.points, rng=args.seed + 1)
+        tasks = make_tasks(P, N, args.n, args.seed, gripper)
+        for variant, params in (("this work", DMGParams()), ("paper setting", DMGParams(**PAPER))):
+            rows = [run_task(T, params, gripper) for T in tqdm(tasks, desc=f"{name} {variant}", leave=False)]
+            s = summary(rows)
+            print(
+                f"| {name} | {variant} | {s['err_p']:.3f} | {s['err_o']:.2f} | {s['no_solution']:.0f} | "
+                f"{s['valid']}/{s['solved']} | {s['p50']:.0f} | {s['p95']:.0f} |"
+            )
+
+
+def scaling(args, gripper):
+    print("| object | points | no solution % | time p50 (ms) | time p95 (ms) | nodes p50 |")
+    print("|---|---|---|---|---|---|")
+    by_dist = {}
+    for name in ("gelatin_box", "potted_meat_can"):
+        shape = ycb_shape(name)
+        P, N = shape.sample_surface(20000, rng=args.seed + 1)
+        tasks = make_tasks(P, N, args.n, args.seed, gripper)
+        for n_pts in (5000, 20000, 80000):
+            Ps, Ns = shape.sample_surface(n_pts, rng=args.seed + 2)
+            rows = []
+            for T in tqdm(tasks, desc=f"{name} {n_pts}", leave=False):
+                Po, No = T.to_object(Ps, Ns)
+                rows.append(run_task(T, DMGParams(), gripper, Po, No))
+            s = summary(rows)
+            nodes = np.median([r["nodes"] for r in rows])
+            print(
+                f"| {name} | {n_pts} | {s['no_solution']:.0f} | {s['p50']:.0f} | {s['p95']:.0f} | {nodes:.0f} |"
+            )
+            if n_pts == 20000:
+                by_dist[name] = rows
+    print()
+    print("| grasp distance (cm) | tasks | time p50 (ms) | time p95 (ms) | no solution % |")
+    print("|---|---|---|---|---|")
+    rows = [r for v in by_dist.values() for r in v]
+    for lo, hi in ((1.8, 3.5), (3.5, 5.5), (5.5, 7.8)):
+        sel = [r for r in rows if lo <= 100 * r["distance"] < hi + 1e-9]
+        if sel:
+            s = summary(sel)
+            print(f"| {lo}-{hi} | {len(sel)} | {s['p50']:.0f} | {s['p95']:.0f} | {s['no_solution']:.0f} |")
+
+
+def peers(args, gripper):
+    print(
+        "| peer shape | size (mm) | tasks | err_p (cm) | err_o % | no solution % | replays valid | time p50 (ms) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for stl in sorted(PEERS.glob("*.stl"), key=lambda p: (len(p.stem), p.stem)):
+        mesh = load_mesh(stl)
+        P, N = sample_mesh(mesh, args.points, rng=args.seed)
+        size = "x".join(f"{v * 1000:.0f}" for v in P.max(axis=0) - P.min(axis=0))
+        try:
+            tasks = make_tasks(P, N, args.n, args.seed, gripper)
+        except RuntimeError:
+            print(f"| {stl.stem} | {size} | 0 (no graspable face pair within 70 mm) | | | | | |")
+            continue
+        rows = [run_task(T, DMGParams(), gripper) for T in tqdm(tasks, desc=stl.stem, leave=False)]
+        s = summary(rows)
+        print(
+            f"| {stl.stem} | {size} | {s['n']} | {s['err_p']:.3f} | {s['err_o']:.2f} | {s['no_solution']:.0f} | "
+            f"{s['valid']}/{s['solved']} | {s['p50']:.0f} |"
+        )
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("what", choices=("table1", "scaling", "peers"))
+    ap.add_argument("--n", type=int, default=None, help="tasks per object")
+    ap.add_argument("--points", type=int, default=20000)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    args.n = args.n or (10 if args.what == "peers" else 15)
+    gripper = GripperModel.from_config()
+    {"table1": table1, "scaling": scaling, "peers": peers}[args.what](args, gripper)
+
+
+if __name__ == "__main__":
+    main()
