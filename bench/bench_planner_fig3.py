@@ -5,6 +5,7 @@
 Tasks 1, 2, 3 are the first three tasks of the task generator (seed) on the gelatin box and the
 potted meat can (full shapes, 20k points). Per task and repeat:
   offline         build the whole 2018-style DMG (bench's own numpy implementation) and plan on it;
+  offline plan only  the planning part of it (Dijkstra with the push checks), without the build;
   online scratch  a fresh online DMG for the task alone;
   online 1-2-3    one online DMG kept across tasks 1, 2, 3 (time of each request);
   online 1-2-1    the same, the third request being task 1 again.
@@ -56,15 +57,18 @@ def measure(name: str, args, gripper):
     tasks = make_tasks(P, N, 3, args.seed, gripper)
     pts, nrm = tasks[0].points, tasks[0].normals
     grasps = common_frame(tasks)
-    rows = {k: [[] for _ in range(3)] for k in ("offline", "online scratch", "online 1-2-3", "online 1-2-1")}
+    keys = ("offline", "offline plan only", "online scratch", "online 1-2-3", "online 1-2-1")
+    rows = {k: [[] for _ in range(3)] for k in keys}
     ok = {k: [True] * 3 for k in rows}
     for _ in range(args.repeats):
         for i, (Gi, Gd) in enumerate(grasps):
             t0 = time.perf_counter()
             off = OfflineDMG.build(ObjectCloud(pts, nrm), gripper, DMGParams())
-            r = off.plan_offline(Gi, Gd, t0=t0)
+            r = off.plan_offline(Gi, Gd)
             rows["offline"][i].append(time.perf_counter() - t0)
+            rows["offline plan only"][i].append(r.stats["time_s"])
             ok["offline"][i] &= r.success
+            ok["offline plan only"][i] &= r.success
             t0 = time.perf_counter()
             r = plan(new_dmg(ObjectCloud(pts, nrm), DMGParams(), gripper), Gi, Gd, t0=t0)
             rows["online scratch"][i].append(r.stats["time_s"])
@@ -108,7 +112,7 @@ def main():
     for ax, (name, med) in zip(axes, results.items(), strict=True):
         x = np.arange(3)
         for j, (k, v) in enumerate(med.items()):
-            ax.bar(x + (j - 1.5) * 0.2, np.array(v) * 1000, 0.2, label=k)
+            ax.bar(x + (j - 2) * 0.16, np.array(v) * 1000, 0.16, label=k)
         ax.set_yscale("log")
         ax.set_xticks(x, ["task 1", "task 2", "task 3\n(1-2-1: task 1)"])
         ax.set_title(name)

@@ -153,9 +153,10 @@ class OfflineDMG(OnlineDMG):
                     break
                 if d > dist[u]:
                     continue
+                self._check_pushes(u, self.nbrs[u])
                 for v in self.nbrs[u]:
                     sv = self.secondary_node(v)
-                    if sv is None or self.comp_of(sv) != sec_root or not self._push_ok(u, v):
+                    if sv is None or self.comp_of(sv) != sec_root or (u, v) not in self.edges:
                         continue
                     w = d + float(np.linalg.norm(self.nodes[v].p - self.nodes[u].p))
                     if w < dist.get(v, np.inf):
@@ -184,19 +185,25 @@ class OfflineDMG(OnlineDMG):
             True, f"offline DMG: {len(best.nodes) - 1} edges", motions, final, best.certainty, stats, best
         )
 
-    def _push_ok(self, u: int, v: int) -> bool:
-        if (u, v) in self.edges:
-            return True
-        if (u, v) in self._rejected:
-            return False
-        nu, nv = self.nodes[u], self.nodes[v]
-        t = (nv.p - nu.p)[None]
-        pp = self.cloud.push_point(nu.p[None], nu.p_opp[None], t)
-        if motion_cone_ok(self.cloud, self.params, pp, t)[0]:
-            self.edges[(u, v)] = Edge(u, v, float(np.linalg.norm(t)), int(pp[0]), self._g(nu, nv, int(pp[0])))
-            return True
-        self._rejected.add((u, v))
-        return False
+    def _check_pushes(self, u: int, vs: list[int]) -> None:
+        """Test (3) for the translations u -> v not yet checked (one batch of rays); feasible ones become edges."""
+        todo = [v for v in vs if (u, v) not in self.edges and (u, v) not in self._rejected]
+        if not todo:
+            return
+        nu = self.nodes[u]
+        X = np.array([self.nodes[v].p for v in todo])
+        t = X - nu.p
+        pp = self.cloud.push_point(
+            np.repeat(nu.p[None], len(todo), 0), np.repeat(nu.p_opp[None], len(todo), 0), t
+        )
+        ok = motion_cone_ok(self.cloud, self.params, pp, t)
+        for v, k, good, tv in zip(todo, pp, ok, t, strict=True):
+            if good:
+                self.edges[(u, v)] = Edge(
+                    u, v, float(np.linalg.norm(tv)), int(k), self._g(nu, self.nodes[v], int(k))
+                )
+            else:
+                self._rejected.add((u, v))
 
     def __post_init__(self):
         super().__post_init__()
