@@ -61,3 +61,19 @@ def test_cli_bad_input_and_no_plan(tmp_path):
         "--cloud", str(cloud), "--initial", GI, "--desired", json.dumps(GD), "--json", "--max_it", "0"
     )
     assert none.returncode == 1 and not json.loads(none.stdout)["success"]
+
+
+def test_cli_reads_parameters_from_yaml(tmp_path):
+    cloud = tmp_path / "box.npy"
+    save_cloud(cloud, box_cloud(3000))
+    params = tmp_path / "p.yaml"
+    params.write_text("preset: partial\nmax_it: 0\n")
+    out = dmg_plan(
+        "--cloud", str(cloud), "--initial", GI, "--desired", json.dumps(GD), "--json", "--params", str(params)
+    )
+    assert out.returncode == 1 and "max_it=0" in json.loads(out.stdout)["message"]
+    params.write_text("no_such_parameter: 1\n")
+    bad = dmg_plan(
+        "--cloud", str(cloud), "--initial", GI, "--desired", json.dumps(GD), "--params", str(params)
+    )
+    assert bad.returncode == 2 and "unknown planner parameter" in bad.stderr

@@ -14,6 +14,7 @@ from dmg_planner.gripper import GripperModel, theta_runs
 from dmg_planner.params import DMGParams
 from dmg_planner.planner import new_dmg, plan
 from dmg_planner.replay import replay
+from dmg_planner.search import search
 
 from .helpers import box_cloud, prism_cloud
 
@@ -175,3 +176,29 @@ def test_a_pure_rotation_needs_no_translation(box):
     assert res.motions[0].angle == pytest.approx(-np.pi / 2)  # the way that stays inside Theta
     rr = replay(box, dmg.gripper, Gi, Gd, res.motions)
     assert rr.valid and rr.err_o_percent < 0.1
+
+
+def test_certainty_criterion_avoids_an_uncertain_patch():
+    base = box_cloud(8000)
+    P = base.points
+    patch = (np.abs(P[:, 0]) < 0.008) & (np.abs(P[:, 2]) < 0.012)  # across the straight way, both faces
+    cloud = ObjectCloud(P, base.normals, np.where(patch, 0.3, 0.9))
+    Gi = Grasp([-0.025, -0.015, 0.0], [-0.025, 0.015, 0.0], [1, 0, 0, 0])
+    Gd = Grasp([0.025, -0.015, 0.0], [0.025, 0.015, 0.0], [1, 0, 0, 0])
+    dmg = new_dmg(cloud)
+    task = dmg.add_task(Gi, Gd)
+    dmg.grow(task, solved=lambda: False, max_it=300)  # a graph that covers the faces around the patch
+    short, sure = search(dmg, task, "shortest"), search(dmg, task, "certainty")
+    assert short is not None and sure is not None
+
+    def f_min(path):
+        return min(dmg.nodes[n].f for n in path.nodes)
+
+    assert f_min(short) == pytest.approx(0.3)  # the shortest way crosses the patch
+    assert f_min(sure) == pytest.approx(0.9)  # the most certain one goes around it
+
+    def length(path):
+        return sum(dmg.edges[e].length for e in zip(path.nodes[:-1], path.nodes[1:], strict=True))
+
+    assert length(sure) > length(short)
+    assert sure.certainty / (len(sure.nodes) - 1) > short.certainty / (len(short.nodes) - 1)
