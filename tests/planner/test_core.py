@@ -202,3 +202,18 @@ def test_certainty_criterion_avoids_an_uncertain_patch():
 
     assert length(sure) > length(short)
     assert sure.certainty / (len(sure.nodes) - 1) > short.certainty / (len(short.nodes) - 1)
+
+
+def test_ply_without_normals_gets_outward_normals(tmp_path):
+    import open3d as o3d
+
+    from dmg_planner.cloud import load_cloud
+
+    truth = box_cloud(4000)
+    path = tmp_path / "box.ply"
+    o3d.io.write_point_cloud(str(path), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(truth.points)))
+    cloud = load_cloud(path)
+    agree = np.sum(cloud.normals * truth.normals, axis=1)
+    assert np.mean(agree < 0) < 0.01  # outward, not just parallel
+    assert np.mean(agree > 0.9) > 0.8  # (k-neighbour normals blur near the edges)
+    assert np.allclose(cloud.f, 1.0)

@@ -88,3 +88,7 @@ def test_plan_reuse_restart_and_bad_requests(launch_node, call, tmp_path):
     launch_node(argv, ready_service=(PlanInHand, PLAN))
     after = call(PlanInHand, PLAN, request("box"))
     assert after.success and after.stats.reused and after.stats.expansions == 0
+
+    # a new cloud of the known object updates the stored graph instead of starting over
+    updated = call(PlanInHand, PLAN, request("box", box_cloud(5000, seed=3)))
+    assert updated.success and updated.stats.reused and updated.stats.nodes >= 0.8 * after.stats.nodes
