@@ -260,7 +260,7 @@ class OnlineDMG:
         return made
 
     def check_grasp(self, G: Grasp, desired: bool) -> list[np.ndarray]:
-        """GraspError unless G lies on the object, fits the gripper and (if desired) is free; its Thetas."""
+        """GraspError unless G lies on the object and fits the gripper; the Theta runs holding its angle."""
         d, _ = self.cloud.nearest(np.array([G.g1, G.g2]))
         tol = max(0.003, 3 * self.cloud.spacing)
         for name, di in (("g1", d[0]), ("g2", d[1])):
@@ -273,17 +273,12 @@ class OnlineDMG:
             )
         G.check_line()
         thetas = []
-        for name, p, a in (("g1", G.g1, G.line), ("g2", G.g2, -G.line)):
+        for p, a in ((G.g1, G.line), (G.g2, -G.line)):
             r = reference_direction(a)[0]
             k = self.angle_bin_raw(a, r, G.R[:, 2])
             Theta = next((m for m in theta_runs(self._theta(p, a, r, G.width)) if m[k]), None)
-            if Theta is None and desired:
-                raise GraspError(
-                    f"the desired grasp is not free: at {name} the gripper would touch the object "
-                    "at the desired orientation"
-                )
-            if Theta is None:  # the initial gripper touches the cloud here (noise): keep its own angle
-                Theta = np.zeros(self.params.n_theta, bool)
+            if Theta is None:  # the gripper as given touches the cloud (noise, or a tight desired grasp):
+                Theta = np.zeros(self.params.n_theta, bool)  # keep its own angle; the replay will tell
                 Theta[k] = True
             thetas.append(Theta)
         return thetas
