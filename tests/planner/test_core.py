@@ -217,3 +217,18 @@ def test_ply_without_normals_gets_outward_normals(tmp_path):
     assert np.mean(agree < 0) < 0.01  # outward, not just parallel
     assert np.mean(agree > 0.9) > 0.8  # (k-neighbour normals blur near the edges)
     assert np.allclose(cloud.f, 1.0)
+
+
+def test_theta_agrees_with_the_exact_box_test(box, gripper):
+    rng = np.random.default_rng(0)
+    idx = rng.integers(len(box), size=12)
+    p, a = box.points[idx], -box.normals[idx]
+    r, w = reference_direction(a), rng.uniform(0.01, 0.07, 12)
+    free = gripper.free_angles_many(box.collision_points, p, a, r, w, 36)
+    assert 0 < free.sum() < free.size
+    for i in range(12):
+        for k in range(36):
+            th = np.radians(10 * k)
+            z = np.cos(th) * r[i] + np.sin(th) * np.cross(a[i], r[i])
+            hits = gripper.collisions(box.collision_points, p[i], np.c_[np.cross(a[i], z), a[i], z], w[i])
+            assert free[i, k] == (hits == 0)

@@ -234,12 +234,17 @@ class OnlineDMG:
         return node
 
     def create_nodes(
-        self, pb: np.ndarray, a: np.ndarray, axis: np.ndarray | None = None, j: int | None = None
+        self,
+        pb: np.ndarray,
+        a: np.ndarray,
+        axis: np.ndarray | None = None,
+        j: int | None = None,
+        free: np.ndarray | None = None,
     ) -> list[Node]:
         """The nodes <pb, Theta_x> for each disjoint angle set Theta_x of a finger at pb (grasp line a).
 
         Each gets a new (temporary) component whose x axis is `axis` (default a) and is queued. j is
-        the index of pb's opposite point when already cast.
+        the index of pb's opposite point and free its Theta, when already computed.
         """
         r = reference_direction(a)[0]
         if j is None:
@@ -252,7 +257,7 @@ class OnlineDMG:
             return []
         f = float(self.cloud.f_at(pb)[0])
         made = []
-        for Theta in theta_runs(self._theta(pb, a, r, width)):
+        for Theta in theta_runs(self._theta(pb, a, r, width) if free is None else free):
             c = self._new_component(a if axis is None else axis)
             node = self._add_node(pb, a, r, Theta, p_opp, width, f, c)
             self.queue.append(node.id)
@@ -381,13 +386,25 @@ class OnlineDMG:
         Ab = np.repeat(axis[None], len(D), axis=0) if axis is not None else -self.cloud.normals[idx]
         # nodes near pb with another grasp line are other contacts (a curved or other face)
         fresh = [k for k in range(len(D)) if not self.nodes_near(Pb[k], lam, Ab[k])]
-        opp = dict(
-            zip(fresh, self.cloud.opposite(Pb[fresh], Ab[fresh], self.gripper.max_opening), strict=True)
-        )
+        J = self.cloud.opposite(Pb[fresh], Ab[fresh], self.gripper.max_opening)
+        opp = {k: int(j) for k, j in zip(fresh, J, strict=True)}
+        thetas = {}
+        ok = [k for k in fresh if opp[k] >= 0]
+        if ok:  # Theta of every new point in one batch
+            W = np.sum((self.cloud.points[[opp[k] for k in ok]] - Pb[ok]) * Ab[ok], axis=1)
+            free = self.gripper.free_angles_many(
+                self.cloud.collision_points,
+                Pb[ok],
+                Ab[ok],
+                reference_direction(Ab[ok]),
+                W,
+                self.params.n_theta,
+            )
+            thetas = dict(zip(ok, free, strict=True))
         for k in range(len(D)):
             pb, ab = Pb[k], Ab[k]
             if k in opp and not self.nodes_near(pb, lam, ab):
-                self.create_nodes(pb, ab, axis, int(opp[k]))
+                self.create_nodes(pb, ab, axis, opp[k], thetas.get(k))
             Nx = [x for x in self.nodes_near(pb, lam, ab) if x != a]
             self._touched.extend(Nx)
             C = self.comps[self.find(na.comp)]

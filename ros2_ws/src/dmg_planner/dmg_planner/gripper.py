@@ -69,47 +69,56 @@ class GripperModel:
         p is finger 1's contact, a the unit grasp line towards finger 2 (width away), r the angle-zero
         approach direction; angle theta has approach z = cos(theta) r + sin(theta) (a x r).
         """
+        return self.free_angles_many(P, p[None], a[None], r[None], np.array([width]), n_theta)[0]
+
+    def free_angles_many(
+        self, P: np.ndarray, p: np.ndarray, a: np.ndarray, r: np.ndarray, width: np.ndarray, n_theta: int
+    ) -> np.ndarray:
+        """free_angles for m contacts at once (rows of p, a, r, width): an (m, n_theta) bool array.
+
+        Each point blocks an interval of angles, found in closed form from its polar radius rho and
+        angle psi about the grasp line: the palm where rho cos(alpha) > clearance and
+        |rho sin(alpha)| < palm_width / 2 (alpha = psi - theta - pi), a finger where the point lies
+        beside the pad within |rho sin(alpha)| < finger_width / 2; one difference array marks them.
+        """
+        m = len(p)
         step = 2 * np.pi / n_theta
-        d = P - p
-        y = d @ a
-        u, v = (
-            d @ r,
-            d @ np.array([a[1] * r[2] - a[2] * r[1], a[2] * r[0] - a[0] * r[2], a[0] * r[1] - a[1] * r[0]]),
-        )
+        d = P[None, :, :] - p[:, None, :]  # (m, N, 3)
+        y = np.einsum("mnk,mk->mn", d, a)
+        u = np.einsum("mnk,mk->mn", d, r)
+        v = np.einsum("mnk,mk->mn", d, np.cross(a, r))
         rho = np.hypot(u, v)
-        psi = np.arctan2(v, u)
         c, fl = self.palm_clearance, self.finger_length
-        hw_p, hw_f = self.palm_width / 2, self.finger_width / 2
-        eps = self.contact_tol
-        palm = (rho > c) & (np.abs(y - width / 2) < self.palm_depth / 2)
-        beta_p = np.minimum(
-            np.arccos(np.clip(c / np.maximum(rho[palm], 1e-12), -1, 1)),
-            np.arcsin(np.clip(hw_p / np.maximum(rho[palm], 1e-12), 0, 1)),
-        )
-        slab = ((y < -eps) & (y > -self.finger_depth)) | ((y > width + eps) & (y < width + self.finger_depth))
-        finger = slab & (rho <= np.hypot(fl, hw_f))
-        beta_f = np.arcsin(np.clip(hw_f / np.maximum(rho[finger], 1e-12), 0, 1))
-        centre = np.r_[psi[palm], psi[finger]] + np.pi  # the point lies behind the approach direction
-        beta = np.r_[beta_p, beta_f]
-        free = np.ones(n_theta, bool)
+        eps, fd = self.contact_tol, self.finger_depth
+        w = np.asarray(width, float)[:, None]
+        palm = (rho > c) & (np.abs(y - w / 2) < self.palm_depth / 2)
+        slab = ((y < -eps) & (y > -fd)) | ((y > w + eps) & (y < w + fd))
+        finger = slab & (rho <= np.hypot(fl, self.finger_width / 2))
+        rp, rf = np.maximum(rho[palm], 1e-12), np.maximum(rho[finger], 1e-12)
+        beta = np.r_[
+            np.minimum(np.arccos(np.clip(c / rp, -1, 1)), np.arcsin(np.clip(self.palm_width / 2 / rp, 0, 1))),
+            np.arcsin(np.clip(self.finger_width / 2 / rf, 0, 1)),
+        ]
+        row = np.r_[np.nonzero(palm)[0], np.nonzero(finger)[0]]
+        centre = np.r_[np.arctan2(v[palm], u[palm]), np.arctan2(v[finger], u[finger])] + np.pi
+        free = np.ones((m, n_theta), bool)
         if len(beta) == 0:
             return free
         k_lo = np.ceil((centre - beta) / step - 1e-9).astype(int)
         k_hi = np.floor((centre + beta) / step + 1e-9).astype(int)
         keep = k_hi >= k_lo
-        k_lo, k_hi = k_lo[keep], k_hi[keep]
-        if len(k_lo) == 0:
-            return free
-        if np.any(k_hi - k_lo + 1 >= n_theta):
-            return np.zeros(n_theta, bool)
+        row, k_lo, k_hi = row[keep], k_lo[keep], k_hi[keep]
+        full = np.zeros(m, bool)
+        full[row[k_hi - k_lo + 1 >= n_theta]] = True
         shift = np.floor_divide(k_lo, n_theta) * n_theta
-        k_lo, k_hi = k_lo - shift, k_hi - shift
-        diff = np.zeros(2 * n_theta + 1, int)
-        np.add.at(diff, k_lo, 1)
-        np.add.at(diff, k_hi + 1, -1)
-        blocked = np.cumsum(diff)[: 2 * n_theta]
-        blocked = blocked[:n_theta] + blocked[n_theta:]
-        return blocked == 0
+        k_lo, k_hi = k_lo - shift, np.minimum(k_hi - shift, 2 * n_theta - 1)
+        diff = np.zeros((m, 2 * n_theta + 1), int)
+        np.add.at(diff, (row, k_lo), 1)
+        np.add.at(diff, (row, k_hi + 1), -1)
+        blocked = np.cumsum(diff, axis=1)[:, : 2 * n_theta]
+        free = (blocked[:, :n_theta] + blocked[:, n_theta:]) == 0
+        free[full] = False
+        return free
 
     def collisions(self, P: np.ndarray, g1: np.ndarray, R: np.ndarray, width: float) -> int:
         """Number of points P inside the gripper at finger-1 contact g1, orientation R (columns x y z)."""
