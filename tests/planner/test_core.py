@@ -181,8 +181,8 @@ def test_a_pure_rotation_needs_no_translation(box):
 def test_certainty_criterion_avoids_an_uncertain_patch():
     base = box_cloud(8000)
     P = base.points
-    patch = (np.abs(P[:, 0]) < 0.008) & (np.abs(P[:, 2]) < 0.012)  # across the straight way, both faces
-    cloud = ObjectCloud(P, base.normals, np.where(patch, 0.3, 0.9))
+    patch = (np.abs(P[:, 0]) < 0.012) & (np.abs(P[:, 2]) < 0.012)  # across the straight way, both faces
+    cloud = ObjectCloud(P, base.normals, np.where(patch, 0.05, 0.9))
     Gi = Grasp([-0.025, -0.015, 0.0], [-0.025, 0.015, 0.0], [1, 0, 0, 0])
     Gd = Grasp([0.025, -0.015, 0.0], [0.025, 0.015, 0.0], [1, 0, 0, 0])
     dmg = new_dmg(cloud)
@@ -194,7 +194,7 @@ def test_certainty_criterion_avoids_an_uncertain_patch():
     def f_min(path):
         return min(dmg.nodes[n].f for n in path.nodes)
 
-    assert f_min(short) == pytest.approx(0.3)  # the shortest way crosses the patch
+    assert f_min(short) == pytest.approx(0.05)  # the shortest way crosses the patch
     assert f_min(sure) == pytest.approx(0.9)  # the most certain one goes around it
 
     def length(path):

@@ -108,11 +108,13 @@ class OnlineDMG:
     parent: list[int] = field(default_factory=list)  # union-find over component ids
     queue: deque = field(default_factory=deque)
     queue_single: deque = field(default_factory=deque)  # queued nodes without an opposite (see grow)
+    backlog: deque = field(default_factory=deque)  # the frontier left by earlier requests
     visited: set = field(default_factory=set)
     desired: set = field(default_factory=set)  # ids of desired nodes: never expanded
 
     def __post_init__(self):
         self._touched: list[int] = []
+        self._fresh: set[int] = set()  # nodes created (and queued) by the current iteration
         self._P = np.zeros((max(64, len(self.nodes)), 3))
         for n in self.nodes:
             self._P[n.id] = n.p
@@ -121,10 +123,13 @@ class OnlineDMG:
         state = dict(self.__dict__)
         state.pop("_P", None)
         state.pop("_touched", None)
+        state.pop("_fresh", None)
         return state
 
     def __setstate__(self, state):
         self.__dict__.update(state)
+        for name in ("queue_single", "backlog"):
+            self.__dict__.setdefault(name, deque())
         self.__post_init__()
 
     # ---------- bookkeeping ----------
@@ -404,9 +409,12 @@ class OnlineDMG:
         for k in range(len(D)):
             pb, ab = Pb[k], Ab[k]
             if k in opp and not self.nodes_near(pb, lam, ab):
-                self.create_nodes(pb, ab, axis, opp[k], thetas.get(k))
+                self._fresh.update(n.id for n in self.create_nodes(pb, ab, axis, opp[k], thetas.get(k)))
             Nx = [x for x in self.nodes_near(pb, lam, ab) if x != a]
             self._touched.extend(Nx)
+            for x in Nx:  # line 15 of Algorithm 2: nodes reached and not yet visited are queued
+                if x not in self.visited and x not in self.desired and x not in self._fresh:
+                    self.queue.append(x)
             C = self.comps[self.find(na.comp)]
             if abs(C.x @ (pb - na.p)) < self.params.zeta:  # (4)
                 for x in Nx:
@@ -486,7 +494,12 @@ class OnlineDMG:
             ni1, ni2 = self.grasp_nodes(Gi, desired=False, toward=toward, thetas=thetas_i)
         nd1, nd2 = reused_d if reused_d is not None else self.grasp_nodes(Gd, desired=True, thetas=thetas_d)
         task = TaskNodes(ni1, ni2, nd1, nd2)
-        self.queue.appendleft(ni1)
+        # this request's own expansion goes first; the frontier of earlier requests waits behind it
+        self.backlog.extend(self.queue)
+        self.backlog.extend(self.queue_single)
+        self.queue.clear()
+        self.queue_single.clear()
+        self.queue.append(ni1)
         # reuse: connect the new nodes to stored nodes within le (the same tests as any edge)
         for n in (ni1, ni2, nd1, nd2):
             near = [
@@ -522,8 +535,11 @@ class OnlineDMG:
         if self.reachable(task) and solved():
             st.reached = True
             return st
-        while (self.queue or self.queue_single) and st.iterations < max_it:
-            n = self.queue.popleft() if self.queue else self.queue_single.popleft()
+        while (self.queue or self.queue_single or self.backlog) and st.iterations < max_it:
+            if self.queue:
+                n = self.queue.popleft()
+            else:
+                n = self.queue_single.popleft() if self.queue_single else self.backlog.popleft()
             if n in self.visited or n in self.desired:
                 continue
             if self.params.prefer_opposite and self.queue and self.nodes[n].opposite is None:
@@ -533,7 +549,7 @@ class OnlineDMG:
             self.visited.add(n)
             node = self.nodes[n]
             phis = np.flatnonzero(node.Phi)
-            self._touched = []
+            self._touched, self._fresh = [], set()
             if len(phis):
                 if node.opposite is not None and node.opposite not in self.desired:
                     st.expansions += self.expand_node_with_opposite(n, phis)
@@ -605,6 +621,6 @@ class OnlineDMG:
         new.visited = {old_to_new[i] for i in self.visited if i in old_to_new} - lost
         for k in lost:
             new.nodes[k].Phi[:] = True
-        queued |= {old_to_new[i] for i in self.queue_single if i in old_to_new}
+        queued |= {old_to_new[i] for i in (*self.queue_single, *self.backlog) if i in old_to_new}
         new.queue = deque(sorted(queued | lost))
         return new
