@@ -232,3 +232,12 @@ def test_theta_agrees_with_the_exact_box_test(box, gripper):
             z = np.cos(th) * r[i] + np.sin(th) * np.cross(a[i], r[i])
             hits = gripper.collisions(box.collision_points, p[i], np.c_[np.cross(a[i], z), a[i], z], w[i])
             assert free[i, k] == (hits == 0)
+
+
+def test_degenerate_and_oversized_clouds_are_rejected():
+    with pytest.raises(CloudError, match="degenerate"):
+        ObjectCloud(np.zeros((100, 3)))
+    b = box_cloud(2000)
+    P = np.r_[b.points, [[3.0, 3.0, 3.0]]]  # one far outlier: a grid of 10^10 cells
+    with pytest.raises(CloudError, match="too large"):
+        ObjectCloud(P, np.r_[b.normals, [[0.0, 0.0, 1.0]]])

@@ -10,6 +10,7 @@ from scipy.spatial import cKDTree
 from dmg_planner.exceptions import CloudError
 
 MIN_POINTS = 20
+MAX_GRID_CELLS = 4e7  # occupancy grid for ray casting: 40 MB
 
 
 def estimate_normals(points: np.ndarray, k: int = 20) -> np.ndarray:
@@ -39,8 +40,14 @@ class ObjectCloud:
             raise CloudError(f"cloud has {len(P)} points; at least {MIN_POINTS} are needed")
         if not np.all(np.isfinite(P)):
             raise CloudError(f"cloud has {int((~np.isfinite(P).all(axis=1)).sum())} non-finite points")
+        extent = P.max(axis=0) - P.min(axis=0)
+        if np.sort(extent)[1] < 1e-4:
+            raise CloudError(f"cloud is degenerate: its extent is {np.round(extent, 6).tolist()} m")
         if normals is None:
-            N = estimate_normals(P)
+            try:
+                N = estimate_normals(P)
+            except RuntimeError as e:
+                raise CloudError(f"cannot estimate normals of this cloud: {e}") from e
         else:
             N = np.asarray(normals, dtype=float)
             if N.shape != P.shape or not np.all(np.isfinite(N)):
@@ -72,6 +79,11 @@ class ObjectCloud:
         self.cell = h
         self.grid_origin = self.lo - 2 * h
         shape = np.ceil((self.hi - self.lo) / h).astype(int) + 5
+        if np.prod(shape.astype(float)) > MAX_GRID_CELLS:
+            raise CloudError(
+                f"cloud spans {np.round(self.hi - self.lo, 3).tolist()} m at {self.spacing * 1000:.2f} mm point "
+                "spacing: too large to ray-cast (is it in metres, and is it one object?)"
+            )
         occ = np.zeros(shape, bool)
         ijk = np.floor((P - self.grid_origin) / h).astype(int)
         for dx in (-1, 0, 1):
