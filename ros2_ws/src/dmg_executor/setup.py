@@ -19,6 +19,9 @@ setup(
     description="Dual-arm push execution with Pinocchio IK and AprilTag feedback.",
     license="BSD-3-Clause",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "dmg-play-bag = dmg_executor.bag_player:main",
+            "dmg-record-sim = dmg_executor.bag_player:record_sim_main",
+        ],
     },
 )

@@ -1,0 +1,126 @@
+"""dmg-play-bag: publish a recorded rosbag2 session on its topics, with its original timing."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from tqdm import tqdm
+
+from dmg_executor.bag import bag_summary, message_class, read_bag
+from dmg_executor.exceptions import BagError
+
+
+class BagPlayer(Node):
+    """Publishes the serialized messages of a bag as they were recorded (rate scales time)."""
+
+    def __init__(self, path: str, rate: float = 1.0, topics: list[str] | None = None):
+        super().__init__("dmg_bag_player")
+        if rate <= 0:
+            raise BagError(f"rate must be positive, got {rate}")
+        self.path, self.rate = path, rate
+        summary = bag_summary(path)
+        self.topics = {t: ty for t, (ty, _) in summary.items() if not topics or t in topics}
+        if not self.topics:
+            raise BagError(f"{path} has none of the topics {topics}; it has {sorted(summary)}")
+        self.count = sum(summary[t][1] for t in self.topics)
+        self.pubs = {t: self.create_publisher(message_class(ty), t, 10) for t, ty in self.topics.items()}
+
+    def wait_for_subscribers(self, timeout: float) -> bool:
+        """Wait until every topic has a subscriber (or timeout); True if they all have one."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if all(p.get_subscription_count() > 0 for p in self.pubs.values()):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def play(self, progress: bool = True) -> int:
+        """Publish every message once, in time order; the number published."""
+        start_wall, start_bag, n = None, None, 0
+        with tqdm(total=self.count, desc=f"playing {self.path}", unit="msg", disable=not progress) as bar:
+            for rec in read_bag(self.path, self.topics):
+                if start_bag is None:
+                    start_wall, start_bag = time.monotonic(), rec.t_ns
+                delay = (rec.t_ns - start_bag) / 1e9 / self.rate - (time.monotonic() - start_wall)
+                if delay > 0:
+                    time.sleep(delay)
+                self.pubs[rec.topic].publish(rec.data)  # the recorded CDR bytes, as rosbag2 plays them
+                n += 1
+                bar.update()
+        return n
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="dmg-play-bag", description=__doc__)
+    ap.add_argument("bag", help="rosbag2 folder (MCAP or sqlite3 storage)")
+    ap.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    ap.add_argument("--topics", nargs="*", help="only these topics")
+    ap.add_argument("--loop", action="store_true", help="play again and again until interrupted")
+    ap.add_argument(
+        "--wait-subscribers",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="first wait up to S seconds until every topic has a subscriber",
+    )
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args, ros_args = ap.parse_known_args(argv)
+    rclpy.init(args=ros_args)
+    player = None
+    try:
+        player = BagPlayer(args.bag, args.rate, args.topics)
+        if args.wait_subscribers > 0 and not player.wait_for_subscribers(args.wait_subscribers):
+            print(
+                f"dmg-play-bag: not every topic had a subscriber after {args.wait_subscribers} s; playing anyway",
+                file=sys.stderr,
+            )
+        while True:
+            player.play(progress=not args.quiet)
+            if not args.loop:
+                break
+        time.sleep(0.5)  # let the last messages leave before the publishers go
+        return 0
+    except BagError as e:
+        print(f"dmg-play-bag: {e}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if player is not None:
+            player.destroy_node()
+        rclpy.try_shutdown()
+
+
+def record_sim_main(argv: list[str] | None = None) -> int:
+    """dmg-record-sim: record a session of the simulated YuMi holding a YCB stand-in into a bag."""
+    from dmg_executor.bag import write_bag
+    from dmg_executor.sim import HeldObjectSim
+    from dmg_perception.shapes import ShapeError, ycb_shape
+
+    ap = argparse.ArgumentParser(prog="dmg-record-sim", description=record_sim_main.__doc__)
+    ap.add_argument("--out", required=True, help="new rosbag2 folder to write")
+    ap.add_argument("--object", default="hammer", help="YCB stand-in held by the right gripper")
+    ap.add_argument("--frames", type=int, default=5, help="Kinect frames to record (30 Hz)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the depth noise")
+    args = ap.parse_args(argv)
+    try:
+        if args.frames <= 0:
+            raise BagError(f"--frames must be positive, got {args.frames}")
+        sim = HeldObjectSim(shape=ycb_shape(args.object))
+        frames = tqdm(
+            sim.session(args.frames, seed=args.seed), total=5 * args.frames, desc="recording", unit="msg"
+        )
+        print(write_bag(args.out, frames))
+        return 0
+    except (BagError, ShapeError) as e:
+        print(f"dmg-record-sim: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
