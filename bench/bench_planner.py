@@ -3,6 +3,7 @@
     nice .venv/bin/python bench/bench_planner.py table1 [--n 15 --points 20000 --seed 0]
     nice .venv/bin/python bench/bench_planner.py scaling [--n 15 --seed 0]
     nice .venv/bin/python bench/bench_planner.py peers [--n 10 --points 20000 --seed 0]
+    nice .venv/bin/python bench/bench_planner.py partial [--n 10 --points 20000 --seed 0]
 
 Each task: a fresh online DMG on the task's cloud (graph building included in the time, cloud
 KD-tree and grid included), shortest criterion, full-shape parameters (Sec. V-A) unless a variant
@@ -12,6 +13,7 @@ says otherwise, then a kinematic replay of M from Gi (err_p in cm, err_o % as in
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -20,6 +22,7 @@ from tqdm import tqdm
 
 from dmg_perception.shapes import load_mesh, sample_mesh, ycb_shape
 from dmg_planner.cloud import ObjectCloud
+from dmg_planner.exceptions import PlannerError
 from dmg_planner.gripper import GripperModel
 from dmg_planner.params import DMGParams
 from dmg_planner.planner import new_dmg, plan
@@ -130,16 +133,72 @@ def peers(args, gripper):
         )
 
 
+def partial_view(T: Task, rng: np.random.Generator, noise_v: float, noise_r: float):
+    """A simulated completed cloud Po = Pv + Pr of a task's object, in its object frame.
+
+    Pv: the points facing a camera 0.8 m away (above the object, 30 degrees off the approach),
+    with depth noise along the view ray, f = 0.9. Pr: the rest, half of them, with isotropic noise
+    standing in for the shape prior's reconstruction error, f = 0.5. Normals estimated from the
+    noisy points (none are given), as for a sensor cloud.
+    """
+    cam = np.array([0.0, -0.8 * np.sin(np.radians(30)), 0.8 * np.cos(np.radians(30))])
+    view = T.points - cam
+    visible = np.sum(T.normals * view, axis=1) < 0
+    Pv = T.points[visible]
+    ray = view[visible] / np.linalg.norm(view[visible], axis=1, keepdims=True)
+    Pv = Pv + ray * rng.normal(0, noise_v, (len(Pv), 1))
+    hidden = np.flatnonzero(~visible)
+    hidden = hidden[rng.random(len(hidden)) < 0.5]
+    Pr = T.points[hidden] + rng.normal(0, noise_r, (len(hidden), 3))
+    return np.r_[Pv, Pr], np.r_[np.full(len(Pv), 0.9), np.full(len(Pr), 0.5)]
+
+
+def partial(args, gripper):
+    from dmg_planner.params import preset_params
+
+    print(
+        "| object | noise Pv / Pr (mm) | tasks | err_p (cm) | err_o % | no solution % | replays valid "
+        "(true shape) | time p50 (ms) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for name in ("hammer", "spoon"):
+        P, N = ycb_shape(name).sample_surface(args.points, rng=args.seed + 1)
+        tasks = make_tasks(P, N, args.n, args.seed, gripper, dist_range=(0.010, 0.072))
+        for noise_v, noise_r in ((0.0, 0.0), (0.0005, 0.001), (0.001, 0.002)):
+            rng = np.random.default_rng(args.seed)
+            rows = []
+            for T in tqdm(tasks, desc=f"{name} {noise_v}", leave=False):
+                Po, f = partial_view(T, rng, noise_v, noise_r)
+                t0 = time.perf_counter()
+                try:
+                    cloud = ObjectCloud(Po, None, f)
+                    res = plan(new_dmg(cloud, preset_params("partial")), T.Gi, T.Gd, "certainty", t0=t0)
+                except PlannerError as e:  # e.g. a grasp the noisy cloud does not reach
+                    rows.append(dict(success=False, time_s=time.perf_counter() - t0, distance=T.distance))
+                    print(f"  ({name}: {e})", file=sys.stderr)
+                    continue
+                row = dict(success=res.success, time_s=res.stats["time_s"], distance=T.distance)
+                if res.success:
+                    rr = replay(T.cloud(), gripper, T.Gi, T.Gd, res.motions)  # against the true shape
+                    row.update(err_p=rr.err_p_cm, err_o=rr.err_o_percent, valid=rr.valid)
+                rows.append(row)
+            s = summary(rows)
+            print(
+                f"| {name} | {noise_v * 1000:.1f} / {noise_r * 1000:.1f} | {s['n']} | {s['err_p']:.3f} | "
+                f"{s['err_o']:.2f} | {s['no_solution']:.0f} | {s['valid']}/{s['solved']} | {s['p50']:.0f} |"
+            )
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=("table1", "scaling", "peers"))
+    ap.add_argument("what", choices=("table1", "scaling", "peers", "partial"))
     ap.add_argument("--n", type=int, default=None, help="tasks per object")
     ap.add_argument("--points", type=int, default=20000)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    args.n = args.n or (10 if args.what == "peers" else 15)
+    args.n = args.n or (10 if args.what in ("peers", "partial") else 15)
     gripper = GripperModel.from_config()
-    {"table1": table1, "scaling": scaling, "peers": peers}[args.what](args, gripper)
+    {"table1": table1, "scaling": scaling, "peers": peers, "partial": partial}[args.what](args, gripper)
 
 
 if __name__ == "__main__":

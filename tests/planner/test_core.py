@@ -241,3 +241,21 @@ def test_degenerate_and_oversized_clouds_are_rejected():
     P = np.r_[b.points, [[3.0, 3.0, 3.0]]]  # one far outlier: a grid of 10^10 cells
     with pytest.raises(CloudError, match="too large"):
         ObjectCloud(P, np.r_[b.normals, [[0.0, 0.0, 1.0]]])
+
+
+def test_contact_tolerance_follows_the_cloud_noise(box):
+    from dmg_planner.planner import contact_tolerance
+
+    params = DMGParams()
+    assert box.noise < 0.0003 and contact_tolerance(box, params) == pytest.approx(0.002)
+    rng = np.random.default_rng(0)
+    noisy = ObjectCloud(box.points + rng.normal(0, 0.001, box.points.shape), box.normals)
+    assert 0.0007 < noisy.noise < 0.002
+    tol = contact_tolerance(noisy, params)
+    assert 0.002 < tol <= 0.006
+    # with 1 mm noise the gripper still finds free angles at the box's centre, and a plan
+    dmg = new_dmg(noisy)
+    assert dmg.gripper.contact_tol == pytest.approx(tol)
+    Gi = Grasp([-0.02, -0.015, -0.01], [-0.02, 0.015, -0.01], [1, 0, 0, 0])
+    Gd = Grasp([0.02, -0.015, 0.01], [0.02, 0.015, 0.01], matrix_to_quat(axis_angle_matrix(Y, -np.pi / 2)))
+    assert plan(dmg, Gi, Gd).success

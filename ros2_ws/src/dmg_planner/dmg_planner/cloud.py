@@ -72,6 +72,12 @@ class ObjectCloud:
         d, _ = self.tree.query(sub, k=2)
         self.spacing = float(max(np.median(d[:, 1]), 1e-4))
         self.hit_radius = max(3.5 * self.spacing, 0.0015)  # a ray hits a point this close to it (holes too)
+        # surface noise: RMS distance of 16 neighbours to a point's tangent plane (75th percentile)
+        k = min(16, len(P))
+        _, nb = self.tree.query(sub, k=k)
+        i_sub = np.arange(0, len(P), max(1, len(P) // 2000))[: len(sub)]
+        res = np.sum((P[nb] - sub[:, None, :]) * self.normals[i_sub][:, None, :], axis=2)
+        self.noise = float(np.percentile(np.sqrt(np.mean(res**2, axis=1)), 75))
         self.lo, self.hi = P.min(axis=0), P.max(axis=0)
         self.diameter = float(np.linalg.norm(self.hi - self.lo))
         # occupancy grid for ray marching, dilated by one cell so that no surface has holes

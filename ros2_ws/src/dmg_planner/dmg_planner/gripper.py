@@ -18,6 +18,14 @@ import yaml
 
 from dmg_planner.exceptions import ParameterError
 
+NOISE_FACTOR = 2.5  # contact tolerance against a cloud's surface noise
+MAX_CONTACT_TOL = 0.006  # never more: the finger pad is 8 mm deep
+
+
+def noise_tolerance(contact_tol: float, noise: float) -> float:
+    """contact_tol, widened to NOISE_FACTOR times a cloud's surface noise (at most MAX_CONTACT_TOL)."""
+    return float(max(contact_tol, min(NOISE_FACTOR * noise, MAX_CONTACT_TOL)))
+
 
 def gripper_yaml_path() -> Path:
     """Path of robots/yumi/config/gripper.yaml (via the yumi_description package)."""

@@ -10,7 +10,7 @@ import numpy as np
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.dmg import GrowStats, OnlineDMG
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import GripperModel
+from dmg_planner.gripper import GripperModel, noise_tolerance
 from dmg_planner.motions import Motion
 from dmg_planner.params import DMGParams
 from dmg_planner.search import CRITERIA, Path, search, to_motions
@@ -40,12 +40,18 @@ class PlanResult:
         }
 
 
+def contact_tolerance(cloud: ObjectCloud, params: DMGParams) -> float:
+    """params.contact_tol, widened to 2.5 times the cloud's surface noise (at most 6 mm)."""
+    return noise_tolerance(params.contact_tol, cloud.noise)
+
+
 def new_dmg(
     cloud: ObjectCloud, params: DMGParams | None = None, gripper: GripperModel | None = None
 ) -> OnlineDMG:
-    """An empty online DMG for a cloud."""
+    """An empty online DMG for a cloud (the YuMi gripper, its contact tolerance fitted to the noise)."""
     params = params or DMGParams()
-    gripper = gripper or GripperModel.from_config(params.contact_tol, params.palm_margin)
+    if gripper is None:
+        gripper = GripperModel.from_config(contact_tolerance(cloud, params), params.palm_margin)
     return OnlineDMG(cloud, gripper, params)
 
 

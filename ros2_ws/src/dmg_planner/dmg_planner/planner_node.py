@@ -24,7 +24,6 @@ from dmg_planner.dmg import OnlineDMG
 from dmg_planner.exceptions import GraphStoreError, PlannerError, UnknownObjectError
 from dmg_planner.graph_store import GraphStore, check_object_id
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import GripperModel
 from dmg_planner.params import DMGParams
 from dmg_planner.planner import new_dmg, plan
 from dmg_planner.pointcloud2 import msg_to_cloud
@@ -128,7 +127,7 @@ class PlannerNode(Node):
             raise UnknownObjectError(f"no graph for object id {object_id!r} and no cloud in the request")
         base = self.params([], [])
         if stored is None:
-            dmg = new_dmg(cloud, base, GripperModel.from_config(base.contact_tol, base.palm_margin))
+            dmg = new_dmg(cloud, base)
         else:
             dmg = stored if cloud is None else stored.updated(cloud)  # updated() leaves `stored` as it is
             base = dataclasses.replace(
