@@ -49,7 +49,7 @@ def run_task(T: Task, params: DMGParams, gripper: GripperModel, points=None, nor
 
 def summary(rows: list[dict]) -> dict:
     ok = [r for r in rows if r["success"]]
-    t = np.array([r["time_s"] for r in rows]) * 1000
+    t = np.array([r["time_s"] for r in rows if np.isfinite(r["time_s"])]) * 1000
     return dict(
         n=len(rows),
         err_p=np.mean([r["err_p"] for r in ok]) if ok else np.nan,
@@ -158,23 +158,25 @@ def partial(args, gripper):
 
     print(
         "| object | noise Pv / Pr (mm) | tasks | err_p (cm) | err_o % | no solution % | replays valid "
-        "(true shape) | time p50 (ms) |"
+        "(true shape) | planning p50 (ms) | normals p50 (ms) |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name in ("hammer", "spoon"):
         P, N = ycb_shape(name).sample_surface(args.points, rng=args.seed + 1)
         tasks = make_tasks(P, N, args.n, args.seed, gripper, dist_range=(0.010, 0.072))
         for noise_v, noise_r in ((0.0, 0.0), (0.0005, 0.001), (0.001, 0.002)):
             rng = np.random.default_rng(args.seed)
-            rows = []
+            rows, t_normals = [], []
             for T in tqdm(tasks, desc=f"{name} {noise_v}", leave=False):
                 Po, f = partial_view(T, rng, noise_v, noise_r)
-                t0 = time.perf_counter()
                 try:
-                    cloud = ObjectCloud(Po, None, f)
+                    t_n = time.perf_counter()
+                    cloud = ObjectCloud(Po, None, f)  # normals estimated: not part of the planning time
+                    t_normals.append(time.perf_counter() - t_n)
+                    t0 = time.perf_counter()
                     res = plan(new_dmg(cloud, preset_params("partial")), T.Gi, T.Gd, "certainty", t0=t0)
                 except PlannerError as e:  # e.g. a grasp the noisy cloud does not reach
-                    rows.append(dict(success=False, time_s=time.perf_counter() - t0, distance=T.distance))
+                    rows.append(dict(success=False, time_s=np.nan, distance=T.distance))
                     print(f"  ({name}: {e})", file=sys.stderr)
                     continue
                 row = dict(success=res.success, time_s=res.stats["time_s"], distance=T.distance)
@@ -185,7 +187,8 @@ def partial(args, gripper):
             s = summary(rows)
             print(
                 f"| {name} | {noise_v * 1000:.1f} / {noise_r * 1000:.1f} | {s['n']} | {s['err_p']:.3f} | "
-                f"{s['err_o']:.2f} | {s['no_solution']:.0f} | {s['valid']}/{s['solved']} | {s['p50']:.0f} |"
+                f"{s['err_o']:.2f} | {s['no_solution']:.0f} | {s['valid']}/{s['solved']} | {s['p50']:.0f} | "
+                f"{1000 * np.median(t_normals):.0f} |"
             )
 
 

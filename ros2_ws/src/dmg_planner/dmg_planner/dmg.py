@@ -487,6 +487,9 @@ class OnlineDMG:
         thetas_d = self.check_grasp(Gd, desired=True)
         toward = Gd.g1 - Gi.g1
         toward = toward - (toward @ Gi.line) * Gi.line
+        along = self.patch_axis(Gi.g1, Gi.line)
+        if along is not None:  # an elongated face (a handle): expand along it, towards the goal
+            toward = along if along @ toward >= 0 else -along
         reused_i, reused_d = self.stored_grasp_nodes(Gi), self.stored_grasp_nodes(Gd)
         if reused_i is not None:
             ni1, ni2 = reused_i
@@ -510,6 +513,26 @@ class OnlineDMG:
             if near:
                 self.connect([(n, x) for x in near])
         return task
+
+    def patch_axis(self, p: np.ndarray, a: np.ndarray) -> np.ndarray | None:
+        """The long axis of the face patch around p (normal -a), when it is clearly elongated, else None.
+
+        The patch: cloud points within 2.5 le of p on the same plane (normal within 10 degrees, zeta
+        from the plane). Beyond the paper: Sigma_C's y axis is otherwise arbitrary.
+        """
+        idx = self.cloud.tree.query_ball_point(p, 2.5 * self.params.le)
+        if len(idx) < 10:
+            return None
+        Q, Nq = self.cloud.points[idx], self.cloud.normals[idx]
+        on = (Nq @ -a > np.cos(np.radians(10))) & (np.abs((Q - p) @ a) < self.params.zeta)
+        if on.sum() < 10:
+            return None
+        X = Q[on] - Q[on].mean(axis=0)
+        X = X - np.outer(X @ a, a)
+        w, V = np.linalg.eigh(X.T @ X)
+        if w[2] < 4 * w[1]:  # not elongated: keep the direction to the goal
+            return None
+        return unit(V[:, 2] - (V[:, 2] @ a) * a)
 
     def stored_grasp_nodes(self, G: Grasp) -> tuple[int, int] | None:
         """Stored opposite nodes at G's contacts (within 1 mm) whose Theta holds G's angle, if any."""
