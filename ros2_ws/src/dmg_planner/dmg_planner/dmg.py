@@ -270,7 +270,7 @@ class OnlineDMG:
             made.append(node)
         return made
 
-    def check_grasp(self, G: Grasp, desired: bool) -> list[np.ndarray]:
+    def check_grasp(self, G: Grasp, desired: bool, thetas: bool = True) -> list[np.ndarray]:
         """GraspError unless G lies on the object and fits the gripper; the Theta runs holding its angle."""
         d, _ = self.cloud.nearest(np.array([G.g1, G.g2]))
         tol = max(0.003, 3 * self.cloud.spacing)
@@ -283,6 +283,8 @@ class OnlineDMG:
                 f"[{self.gripper.min_opening * 1000:.0f}, {self.gripper.max_opening * 1000:.0f}] mm"
             )
         G.check_line()
+        if not thetas:
+            return []
         thetas = []
         for p, a in ((G.g1, G.line), (G.g2, -G.line)):
             r = reference_direction(a)[0]
@@ -483,8 +485,8 @@ class OnlineDMG:
 
     def add_task(self, Gi: Grasp, Gd: Grasp) -> TaskNodes:
         """Lines 1-8 of Algorithm 1: the nodes of Gi and Gd, ni1 queued first; reuse of the stored graph."""
-        thetas_i = self.check_grasp(Gi, desired=False)  # validate both before changing the graph
-        thetas_d = self.check_grasp(Gd, desired=True)
+        self.check_grasp(Gi, desired=False, thetas=False)  # validate both before changing the graph
+        self.check_grasp(Gd, desired=True, thetas=False)
         toward = Gd.g1 - Gi.g1
         toward = toward - (toward @ Gi.line) * Gi.line
         along = self.patch_axis(Gi.g1, Gi.line)
@@ -495,8 +497,8 @@ class OnlineDMG:
             ni1, ni2 = reused_i
             self.desired -= {ni1, ni2}  # a stored desired node becomes a start: it may be expanded now
         else:
-            ni1, ni2 = self.grasp_nodes(Gi, desired=False, toward=toward, thetas=thetas_i)
-        nd1, nd2 = reused_d if reused_d is not None else self.grasp_nodes(Gd, desired=True, thetas=thetas_d)
+            ni1, ni2 = self.grasp_nodes(Gi, desired=False, toward=toward)
+        nd1, nd2 = reused_d if reused_d is not None else self.grasp_nodes(Gd, desired=True)
         task = TaskNodes(ni1, ni2, nd1, nd2)
         # this request's own expansion goes first; the frontier of earlier requests waits behind it
         self.backlog.extend(self.queue)
@@ -505,7 +507,12 @@ class OnlineDMG:
         self.queue_single.clear()
         self.queue.append(ni1)
         # reuse: connect the new nodes to stored nodes within le (the same tests as any edge)
-        for n in (ni1, ni2, nd1, nd2):
+        fresh = [
+            n
+            for n, old in ((ni1, reused_i), (ni2, reused_i), (nd1, reused_d), (nd2, reused_d))
+            if old is None
+        ]
+        for n in fresh:  # stored grasp nodes reused as they are keep their edges
             near = [
                 x for x in self.nodes_near(self.nodes[n].p, self.params.le) if x not in (ni1, ni2, nd1, nd2)
             ]

@@ -151,18 +151,11 @@ def theta_runs(free: np.ndarray) -> list[np.ndarray]:
         return [free.copy()]
     if not free.any():
         return []
-    start = int(np.argmin(free))  # a blocked bin: runs never wrap past it
-    rolled = np.roll(free, -start)
-    runs, k = [], 0
-    while k < n:
-        if rolled[k]:
-            j = k
-            while j < n and rolled[j]:
-                j += 1
-            m = np.zeros(n, bool)
-            m[k:j] = True
-            runs.append(np.roll(m, start))
-            k = j
-        else:
-            k += 1
+    start = int(np.argmin(free))  # a blocked bin: no run wraps past it
+    d = np.diff(np.r_[0, np.roll(free, -start).astype(np.int8), 0])
+    runs = []
+    for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+        m = np.zeros(n, bool)
+        m[(np.arange(s0, e0) + start) % n] = True
+        runs.append(m)
     return runs
