@@ -33,7 +33,14 @@ def parser() -> argparse.ArgumentParser:
     for f in dataclasses.fields(DMGParams):
         names = [f"--{f.name}"] + ([f"--{f.name.replace('_', '-')}"] if "_" in f.name else [])
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes", "on")}.get(type(f.default), type(f.default))
-        ap.add_argument(*names, dest=f"p_{f.name}", type=kind, default=None, help=f"(default {f.default})")
+        ap.add_argument(
+            *names,
+            dest=f"p_{f.name}",
+            metavar=f.name.upper(),
+            type=kind,
+            default=None,
+            help=f"default {f.default}",
+        )
     return ap
 
 
