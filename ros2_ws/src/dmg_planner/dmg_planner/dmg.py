@@ -382,18 +382,30 @@ class OnlineDMG:
 
     def expand_node(self, a: int, D: np.ndarray, axis: np.ndarray | None = None) -> list[list[int]]:
         """EXPANDNODE(na, phi) for each direction row of D; returns N_x for each direction."""
-        na = self.nodes[a]
-        lam = self.params.lam_m
-        target = na.p + self.params.le * D
-        _, idx = self.cloud.nearest(target)  # (5): the nearest point of Po
+        return self.expand_nodes([(a, D, axis)])[0]
+
+    def expand_nodes(self, jobs: list[tuple[int, np.ndarray, np.ndarray | None]]) -> list[list[list[int]]]:
+        """EXPANDNODE for several (node, directions, axis) jobs at once (the two fingers of a grasp).
+
+        The jobs are independent (other faces, other components), so their ray casts, Theta and push
+        points are computed in single batches; the steps of Algorithm 2 then run job by job.
+        """
+        lam, le = self.params.lam_m, self.params.le
+        targets = np.concatenate([self.nodes[a].p + le * D for a, D, _ in jobs])
+        _, idx = self.cloud.nearest(targets)  # (5): the nearest point of Po
         Pb = self.cloud.points[idx]
         if self.params.surface_projection:  # beyond the paper: onto the tangent plane of that point
             Nq = self.cloud.normals[idx]
-            Pb = target - np.sum((target - Pb) * Nq, axis=1, keepdims=True) * Nq
-        pairs, owner = [], []
-        Ab = np.repeat(axis[None], len(D), axis=0) if axis is not None else -self.cloud.normals[idx]
+            Pb = targets - np.sum((targets - Pb) * Nq, axis=1, keepdims=True) * Nq
+        Ab = -self.cloud.normals[idx]
+        owner_job, k0 = [], 0
+        for j, (_, D, axis) in enumerate(jobs):
+            if axis is not None:
+                Ab[k0 : k0 + len(D)] = axis
+            owner_job += [j] * len(D)
+            k0 += len(D)
         # nodes near pb with another grasp line are other contacts (a curved or other face)
-        fresh = [k for k in range(len(D)) if not self.nodes_near(Pb[k], lam, Ab[k])]
+        fresh = [k for k in range(len(Pb)) if not self.nodes_near(Pb[k], lam, Ab[k])]
         J = self.cloud.opposite(Pb[fresh], Ab[fresh], self.gripper.max_opening)
         opp = {k: int(j) for k, j in zip(fresh, J, strict=True)}
         thetas = {}
@@ -409,7 +421,11 @@ class OnlineDMG:
                 self.params.n_theta,
             )
             thetas = dict(zip(ok, free, strict=True))
-        for k in range(len(D)):
+        pairs, owner = [], []
+        for k in range(len(Pb)):
+            a, D, axis = jobs[owner_job[k]]
+            na = self.nodes[a]
+            d = D[k - sum(len(jobs[i][1]) for i in range(owner_job[k]))]
             pb, ab = Pb[k], Ab[k]
             if k in opp and not self.nodes_near(pb, lam, ab):
                 self._fresh.update(n.id for n in self.create_nodes(pb, ab, axis, opp[k], thetas.get(k)))
@@ -421,14 +437,16 @@ class OnlineDMG:
             C = self.comps[self.find(na.comp)]
             if abs(C.x @ (pb - na.p)) < self.params.zeta:  # (4)
                 for x in Nx:
-                    self.remove_expandable_angle(self.nodes[x], D[k])
+                    self.remove_expandable_angle(self.nodes[x], d)
                     pairs.append((a, x))
                     owner.append(k)
         joined = self.connect(pairs)
-        out = [[] for _ in range(len(D))]
-        for (_, x), k, ok in zip(pairs, owner, joined, strict=True):
-            if ok:
-                out[k].append(x)
+        out = [[[] for _ in range(len(D))] for _, D, _ in jobs]
+        starts = np.cumsum([0] + [len(D) for _, D, _ in jobs])
+        for (_, x), k, good in zip(pairs, owner, joined, strict=True):
+            if good:
+                j = owner_job[k]
+                out[j][k - starts[j]].append(x)
         return out
 
     def expand_node_with_opposite(self, a: int, phis: np.ndarray) -> int:
@@ -440,8 +458,7 @@ class OnlineDMG:
         self.set_axis(na.comp, lg)
         self.set_axis(nb.comp, -lg)
         D = self.directions(na.comp, phis)
-        Na = self.expand_node(a, D, axis=lg)
-        Nb = self.expand_node(b, D, axis=-lg)
+        Na, Nb = self.expand_nodes([(a, D, lg), (b, D, -lg)])
         for xs, ys in zip(Na, Nb, strict=True):  # assignOpposites, based on Ca, Cb
             for x in xs:
                 nx = self.nodes[x]
