@@ -101,9 +101,11 @@ class PlannerNode(Node):
         object_id = request.object_id
         try:
             check_object_id(object_id)
-            criterion = {PlanInHand.Request.CRITERION_SHORTEST: "shortest", 1: "certainty"}.get(
-                request.criterion
-            )
+            criteria = {
+                PlanInHand.Request.CRITERION_SHORTEST: "shortest",
+                PlanInHand.Request.CRITERION_CERTAINTY: "certainty",
+            }
+            criterion = criteria.get(request.criterion)
             if criterion is None:
                 raise ValueError(f"unknown criterion {request.criterion}; use 0 (shortest) or 1 (certainty)")
             params = self.params(list(request.parameter_names), list(request.parameter_values))
