@@ -256,6 +256,20 @@ def test_contact_tolerance_follows_the_cloud_noise(box):
     # with 1 mm noise the gripper still finds free angles at the box's centre, and a plan
     dmg = new_dmg(noisy)
     assert dmg.gripper.contact_tol == pytest.approx(tol)
+    assert dmg.gripper.min_hits == 3 and new_dmg(box).gripper.min_hits == 1
     Gi = Grasp([-0.02, -0.015, -0.01], [-0.02, 0.015, -0.01], [1, 0, 0, 0])
     Gd = Grasp([0.02, -0.015, 0.01], [0.02, 0.015, 0.01], matrix_to_quat(axis_angle_matrix(Y, -np.pi / 2)))
     assert plan(dmg, Gi, Gd).success
+
+
+def test_a_lone_outlier_blocks_angles_only_when_one_hit_is_enough(box, gripper):
+    import dataclasses
+
+    p = np.array([0.040, -0.015, 0.0])  # near the +x edge: approach -x (bin 27) is free
+    outlier = np.array([[0.040 + 0.045, 0.0, 0.0]])  # 45 mm beyond the edge, behind the palm at bin 27
+    P = np.r_[box.collision_points, outlier]
+    r = reference_direction(Y)[0]
+    assert gripper.free_angles(box.collision_points, p, Y, r, 0.03, 36)[27]
+    assert not gripper.free_angles(P, p, Y, r, 0.03, 36)[27]
+    tolerant = dataclasses.replace(gripper, min_hits=3)
+    assert tolerant.free_angles(P, p, Y, r, 0.03, 36)[27]

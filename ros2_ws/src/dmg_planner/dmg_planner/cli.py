@@ -11,9 +11,8 @@ import time
 from dmg_planner.cloud import load_cloud
 from dmg_planner.exceptions import PlannerError
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import GripperModel
 from dmg_planner.params import DMGParams
-from dmg_planner.planner import PlanResult, contact_tolerance, new_dmg, plan
+from dmg_planner.planner import PlanResult, gripper_for, new_dmg, plan
 from dmg_planner.search import CRITERIA
 
 EXIT_OK, EXIT_NO_PLAN, EXIT_BAD_INPUT = 0, 1, 2
@@ -54,7 +53,7 @@ def run(argv: list[str] | None = None) -> tuple[int, dict]:
         cloud = load_cloud(args.cloud)
         Gi, Gd = Grasp.parse(args.initial), Grasp.parse(args.desired)
         t0 = time.perf_counter()
-        gripper = GripperModel.from_config(contact_tolerance(cloud, params), params.palm_margin)
+        gripper = gripper_for(cloud, params)
         if args.method == "online":
             dmg = new_dmg(cloud, params, gripper)
             res = plan(dmg, Gi, Gd, args.criterion, t0=t0)

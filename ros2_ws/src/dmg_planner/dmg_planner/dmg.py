@@ -19,7 +19,7 @@ from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import GraspError
 from dmg_planner.geometry import angle_about, cross3, reference_direction, unit
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import GripperModel, noise_tolerance, theta_runs
+from dmg_planner.gripper import GripperModel, noise_min_hits, noise_tolerance, theta_runs
 from dmg_planner.params import DMGParams
 
 LINE_COS = np.cos(np.radians(10.0))  # opposite nodes lie this close to the grasp line
@@ -624,7 +624,8 @@ class OnlineDMG:
         Nodes next to a dropped node are queued to be expanded again. `self` is left unchanged.
         """
         tol = noise_tolerance(self.params.contact_tol, cloud.noise)
-        new = OnlineDMG(cloud, dataclasses.replace(self.gripper, contact_tol=tol), self.params)
+        gripper = dataclasses.replace(self.gripper, contact_tol=tol, min_hits=noise_min_hits(cloud.noise))
+        new = OnlineDMG(cloud, gripper, self.params)
         if not self.nodes:
             return new
         tol = max(0.003, 3 * cloud.spacing)

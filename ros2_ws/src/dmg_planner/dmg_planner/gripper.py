@@ -22,6 +22,15 @@ NOISE_FACTOR = 2.5  # contact tolerance against a cloud's surface noise
 MAX_CONTACT_TOL = 0.006  # never more: the finger pad is 8 mm deep
 
 
+NOISY = 0.0005  # a cloud noisier than this [m] needs MIN_HITS_NOISY points to block an angle
+MIN_HITS_NOISY = 3
+
+
+def noise_min_hits(noise: float) -> int:
+    """Points that must lie in the gripper to block an angle: 1, or 3 for a noisy cloud (outliers)."""
+    return MIN_HITS_NOISY if noise > NOISY else 1
+
+
 def noise_tolerance(contact_tol: float, noise: float) -> float:
     """contact_tol, widened to NOISE_FACTOR times a cloud's surface noise (at most MAX_CONTACT_TOL)."""
     return float(max(contact_tol, min(NOISE_FACTOR * noise, MAX_CONTACT_TOL)))
@@ -47,6 +56,7 @@ class GripperModel:
     palm_depth: float = 0.083
     contact_tol: float = 0.002
     palm_margin: float = 0.002
+    min_hits: int = 1  # cloud points needed in the gripper to block an angle (more for noisy clouds)
 
     @classmethod
     def from_config(cls, contact_tol: float = 0.002, palm_margin: float = 0.002) -> GripperModel:
@@ -116,15 +126,15 @@ class GripperModel:
         k_hi = np.floor((centre + beta) / step + 1e-9).astype(int)
         keep = k_hi >= k_lo
         row, k_lo, k_hi = row[keep], k_lo[keep], k_hi[keep]
-        full = np.zeros(m, bool)
-        full[row[k_hi - k_lo + 1 >= n_theta]] = True
+        wide = np.bincount(row[k_hi - k_lo + 1 >= n_theta], minlength=m)
+        full = wide >= self.min_hits
         shift = np.floor_divide(k_lo, n_theta) * n_theta
         k_lo, k_hi = k_lo - shift, np.minimum(k_hi - shift, 2 * n_theta - 1)
         diff = np.zeros((m, 2 * n_theta + 1), int)
         np.add.at(diff, (row, k_lo), 1)
         np.add.at(diff, (row, k_hi + 1), -1)
         blocked = np.cumsum(diff, axis=1)[:, : 2 * n_theta]
-        free = (blocked[:, :n_theta] + blocked[:, n_theta:]) == 0
+        free = (blocked[:, :n_theta] + blocked[:, n_theta:]) < self.min_hits
         free[full] = False
         return free
 

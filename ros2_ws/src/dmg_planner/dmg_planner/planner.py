@@ -10,7 +10,7 @@ import numpy as np
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.dmg import GrowStats, OnlineDMG
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import GripperModel, noise_tolerance
+from dmg_planner.gripper import GripperModel, noise_min_hits, noise_tolerance
 from dmg_planner.motions import Motion
 from dmg_planner.params import DMGParams
 from dmg_planner.search import CRITERIA, Path, search, to_motions
@@ -50,9 +50,14 @@ def new_dmg(
 ) -> OnlineDMG:
     """An empty online DMG for a cloud (the YuMi gripper, its contact tolerance fitted to the noise)."""
     params = params or DMGParams()
-    if gripper is None:
-        gripper = GripperModel.from_config(contact_tolerance(cloud, params), params.palm_margin)
-    return OnlineDMG(cloud, gripper, params)
+    return OnlineDMG(cloud, gripper or gripper_for(cloud, params), params)
+
+
+def gripper_for(cloud: ObjectCloud, params: DMGParams) -> GripperModel:
+    """The YuMi gripper with its contact tolerance and outlier count fitted to the cloud's noise."""
+    gripper = GripperModel.from_config(contact_tolerance(cloud, params), params.palm_margin)
+    gripper.min_hits = noise_min_hits(cloud.noise)
+    return gripper
 
 
 def plan(
