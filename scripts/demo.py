@@ -3,8 +3,9 @@
 1. start perception_node and planner_node;
 2. play bags/hammer_right_grasp (the simulated YuMi holding the hammer, Kinect depth + joint states);
 3. perception filters the robot out, segments the hammer (Pv) and completes it (Po) on its topic;
-4. ask the planner for the in-hand motions that slide the grasp 4 cm along the handle and turn it by
-   45 degrees, then ask again for the way back (the graph is reused), and list the stored graphs;
+4. ask the planner for the in-hand motions that slide the grasp 3 cm along the handle and turn it by
+   20 degrees (the partial-shape parameters of Sec. V-B, most certain path), then ask again for the
+   way back (the stored graph is reused), and list the stored graphs;
 5. draw the grown graph on the completed cloud into out/demo/graph.png.
 """
 
@@ -24,6 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "demo"
 BIN = Path(sys.executable).parent
 BAG = ROOT / "bags" / "hammer_right_grasp"
+# The planner parameters of the paper's partial-shape experiments (Sec. V-B).
+PARTIAL = {"le": 0.010, "be": 8.0, "zeta": 0.003, "xi_uncertain": 0.5, "max_it": 300.0}
 
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -115,16 +118,18 @@ def main() -> int:
         # The object frame is the gripper frame at the initial grasp: fingers on its y axis, Q the identity.
         width = 0.029
         Gi = Grasp([0.0, -width / 2, 0.0], [0.0, width / 2, 0.0], [1.0, 0.0, 0.0, 0.0])
-        slid = Grasp(Gi.g1 + [-0.04, 0, 0], Gi.g2 + [-0.04, 0, 0], Gi.q_wxyz)
-        Gd = rotate_about_line(slid, np.radians(45.0))
+        slid = Grasp(Gi.g1 + [-0.03, 0, 0], Gi.g2 + [-0.03, 0, 0], Gi.q_wxyz)
+        Gd = rotate_about_line(slid, np.radians(20.0))
         request = PlanInHand.Request(
             object_id="hammer", cloud=Po, criterion=PlanInHand.Request.CRITERION_CERTAINTY
         )
         request.initial_grasp, request.desired_grasp = grasp_to_msg(Gi), grasp_to_msg(Gd)
-        print("[demo] PlanInHand: slide 4 cm along the handle and turn 45 deg (most certain path)")
+        request.parameter_names, request.parameter_values = list(PARTIAL), list(PARTIAL.values())
+        print("[demo] PlanInHand: slide 3 cm along the handle and turn 20 deg (most certain path)")
         first, dt = call(node, PlanInHand, "/dmg_planner/plan", request)
         describe(first, dt)
         back = PlanInHand.Request(object_id="hammer", criterion=PlanInHand.Request.CRITERION_CERTAINTY)
+        back.parameter_names, back.parameter_values = request.parameter_names, request.parameter_values
         back.initial_grasp, back.desired_grasp = grasp_to_msg(Gd), grasp_to_msg(Gi)
         print("[demo] PlanInHand: and back again, on the stored graph (no cloud sent)")
         second, dt = call(node, PlanInHand, "/dmg_planner/plan", back)
