@@ -43,15 +43,17 @@ class CompletionSettings:
     """Parameters of completion (the node's ROS parameters carry the same names)."""
 
     beta: float = 1e-5  # weight of -log p(z) against the one-way Chamfer distance in metres
-    iterations: int = 60  # Adam steps of equation (1)
-    lr_z: float = 0.05
-    lr_pose: float = 0.01  # for the axis-angle vector (rad) and the translation (m)
+    iterations: int = 40  # Adam steps of equation (1)
+    lr_z: float = 0.01
+    lr_pose: float = 0.001  # for the axis-angle vector (rad) and the translation (m)
     pose_search: bool = True  # equation (2) over the PCA axes; off: Pv is taken as it comes, centred
     refine_pose: bool = True  # optimise T together with z in (1)
     n_in: int = 512  # points of Pv given to the encoder (as in training)
-    n_fit: int = 1024  # points of Pv in the Chamfer term of (1)
-    fit_grid: int = 3  # (u, v) grid per coarse point while optimising
+    n_fit: int = 512  # points of Pv in the Chamfer term of (1)
+    search_grid: int = 3  # (u, v) grid per coarse point when scoring the poses of (2)
+    fit_grid: int = 6  # ... while optimising (1): dense, so that decoded points need not crowd onto Pv
     dense_grid: int = 6  # (u, v) grid per coarse point for Pr: 256 * 36 = 9216 decoded points
+    trim: float = 0.0  # share of the largest Pv distances left out of Diff (robustness to flying pixels)
     visible_gap: float = 0.003  # decoded points closer than this to Pv are left to Pv
     min_points: int = 10
     seed: int = 0
@@ -106,9 +108,17 @@ class ShapeCompleter:
     def classes(self) -> tuple[str, ...]:
         return self.model.cfg.classes
 
-    def _energy(self, X: torch.Tensor, z: torch.Tensor, onehot: torch.Tensor, uv: torch.Tensor, beta: float):
+    def _energy(
+        self,
+        X: torch.Tensor,
+        z: torch.Tensor,
+        onehot: torch.Tensor,
+        uv: torch.Tensor,
+        beta: float,
+        trim: float,
+    ):
         _, fine = self.model.decode(z, onehot, uv)
-        return one_way_chamfer_t(X, fine) + beta * self.model.neg_log_prior(z)
+        return one_way_chamfer_t(X, fine, trim) + beta * self.model.neg_log_prior(z)
 
     def complete(
         self,
@@ -132,14 +142,14 @@ class ShapeCompleter:
         P_in = torch.as_tensor(resample(Pv, s.n_in, rng) - c, dtype=torch.float32)
         P_fit = torch.as_tensor(resample(Pv, min(s.n_fit, len(Pv)), rng) - c, dtype=torch.float32)
         R0 = torch.as_tensor(np.asarray(rotations), dtype=torch.float32)
-        uv_fit = grid_uv(s.fit_grid)
+        uv_search, uv_fit = grid_uv(s.search_grid), grid_uv(s.fit_grid)
         with torch.no_grad():  # equation (2): score every candidate at its own z_init
             X = P_in[None] @ R0.transpose(1, 2)
             oh = onehot.expand(len(R0), -1)
             z_init, _ = self.model.encode(X, oh)
-            scores = self._energy(P_fit[None] @ R0.transpose(1, 2), z_init, oh, uv_fit, beta)
+            scores = self._energy(P_fit[None] @ R0.transpose(1, 2), z_init, oh, uv_search, beta, s.trim)
         k = int(scores.argmin())
-        R_k, energy_init = R0[k], float(scores[k])
+        R_k = R0[k]
         z = z_init[k : k + 1].clone().requires_grad_(True)
         omega = torch.zeros(3, requires_grad=True)
         t = torch.zeros(3, requires_grad=True)
@@ -148,14 +158,19 @@ class ShapeCompleter:
             groups.append({"params": [omega, t], "lr": s.lr_pose})
         opt = torch.optim.Adam(groups)
         X_fit = P_fit @ R_k.T
+        with torch.no_grad():
+            energy_init = self._energy(X_fit[None], z, onehot, uv_fit, beta, s.trim).item()
         energy = energy_init
         for _ in range(iterations):  # equation (1), from the encoder's z
-            e = self._energy((X_fit @ rodrigues(omega).T + t)[None], z, onehot, uv_fit, beta)
+            e = self._energy((X_fit @ rodrigues(omega).T + t)[None], z, onehot, uv_fit, beta, s.trim)
             opt.zero_grad()
             e.sum().backward()
             opt.step()
-            energy = e.item()
         with torch.no_grad():
+            if iterations > 0:
+                energy = self._energy(
+                    (X_fit @ rodrigues(omega).T + t)[None], z, onehot, uv_fit, beta, s.trim
+                ).item()
             _, dense = self.model.decode(z, onehot, grid_uv(s.dense_grid))
             R = rodrigues(omega) @ R_k  # prior_T_object rotation: x_prior = R (p - c) + t
             decoded = ((dense[0] - t) @ R).numpy().astype(float) + c

@@ -84,10 +84,16 @@ def _dist(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     return torch.sqrt(((A - B) ** 2).sum(-1) + 1e-12)
 
 
-def one_way_chamfer_t(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
-    """Mean over A (.., N, 3) of the distance to the nearest point of B (.., M, 3)."""
-    a2b = _nearest_one_way(A, B)
-    return _dist(A, _gather(B, a2b)).mean(dim=-1)
+def one_way_chamfer_t(A: torch.Tensor, B: torch.Tensor, trim: float = 0.0) -> torch.Tensor:
+    """Mean over A (.., N, 3) of the distance to the nearest point of B (.., M, 3).
+
+    With trim > 0 the largest `trim` share of the distances is left out (outliers, flying pixels).
+    """
+    d = _dist(A, _gather(B, _nearest_one_way(A, B)))
+    if trim > 0:
+        k = max(1, int(round(d.shape[-1] * (1 - trim))))
+        d = d.topk(k, dim=-1, largest=False).values
+    return d.mean(dim=-1)
 
 
 def chamfer_t(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:

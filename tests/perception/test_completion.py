@@ -1,0 +1,82 @@
+"""Shape completion with the shipped shape prior: equations (1) and (2), Po, certainty, normals, bad input."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from dmg_perception.completion import F_RECONSTRUCTED, F_VISIBLE, ShapeCompleter, certainty
+from dmg_perception.exceptions import CloudError, UnknownClassError
+from dmg_perception.geometry import chamfer
+from dmg_perception.shapes import random_shape
+from dmg_perception.views import partial_view
+
+HELD_OUT_SEED = 90210  # neither the training (0) nor the validation (1000) seed
+
+
+@pytest.fixture(scope="module")
+def completer():
+    return ShapeCompleter()
+
+
+@pytest.fixture(scope="module")
+def held_out_hammer():
+    """A hammer the prior never saw, one noisy view of it in a random orientation, and its true surface."""
+    rng = np.random.default_rng(HELD_OUT_SEED)
+    shape = random_shape("hammer", rng)
+    R = Rotation.random(random_state=3).as_matrix()
+    Pv = partial_view(shape, rng, occlude=0.0) @ R.T
+    truth, _ = shape.sample_surface(20000, rng)
+    return Pv, truth @ R.T
+
+
+def test_latent_search_lowers_its_energy_and_beats_the_partial_view(completer, held_out_hammer):
+    """Equation (1) lowers its own objective; both completions beat Pv alone.
+
+    Against the encoder alone the latent search is not a sure win on held-out instances of the
+    training families: it lowered the hammer error on the benchmark's 10 hammers (2.29 vs 2.57 mm)
+    but not on this one (docs/BENCHMARKS.md). So only "no large regression" is asserted here.
+    """
+    Pv, truth = held_out_hammer
+    encoder_only = completer.complete(Pv, "hammer", iterations=0)
+    full = completer.complete(Pv, "hammer")
+    assert full.energy < 0.95 * encoder_only.energy
+    assert chamfer(full.Po, truth) < 0.85 * chamfer(Pv, truth)
+    assert chamfer(encoder_only.Po, truth) < 0.85 * chamfer(Pv, truth)
+    assert chamfer(full.decoded, truth) < 1.3 * chamfer(encoder_only.decoded, truth)
+
+
+def test_pose_search_finds_the_orientation(completer, held_out_hammer):
+    Pv, truth = held_out_hammer
+    with_search = completer.complete(Pv, "hammer", iterations=0)
+    without = completer.complete(Pv, "hammer", iterations=0, pose_search=False)
+    assert chamfer(with_search.decoded, truth) < chamfer(without.decoded, truth)
+
+
+def test_completed_cloud_has_certainty_and_outward_normals(completer, held_out_hammer):
+    Pv, _ = held_out_hammer
+    c = completer.complete(Pv, "hammer")
+    assert np.array_equal(c.Pv, Pv)
+    spacing = cKDTree(c.Pr).query(c.Pr, k=2)[0][:, 1]
+    assert len(c.Pr) > 2000 and np.median(spacing) < 0.003  # dense enough for the planner
+    assert np.all(c.f[: c.n_visible] == F_VISIBLE) and np.all(c.f[c.n_visible :] == F_RECONSTRUCTED)
+    assert np.allclose(np.linalg.norm(c.normals, axis=1), 1, atol=1e-6)
+    centre = c.Po.mean(axis=0)
+    assert np.mean(np.einsum("ij,ij->i", c.normals, c.Po - centre) > 0) > 0.7
+    # off Po, f is the value of the nearest point
+    assert certainty(c.Pv[:3] + 1e-4, c.Po, c.f).tolist() == [F_VISIBLE] * 3
+
+
+def test_bad_input(completer, held_out_hammer):
+    Pv, _ = held_out_hammer
+    with pytest.raises(CloudError):
+        completer.complete(np.zeros((0, 3)), "hammer")
+    with pytest.raises(CloudError):
+        completer.complete(np.full((100, 3), np.nan), "hammer")
+    with pytest.raises(CloudError):
+        completer.complete(np.zeros((100, 2)), "hammer")
+    with pytest.raises(UnknownClassError):
+        completer.complete(Pv, "teapot")
+    noisy = Pv.copy()
+    noisy[::10] = np.nan  # NaN points are dropped, the rest completed
+    assert completer.complete(noisy, "hammer", iterations=5).n_visible == np.isfinite(noisy).all(axis=1).sum()
