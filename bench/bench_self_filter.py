@@ -68,7 +68,11 @@ def main() -> None:
     a = p.parse_args()
     fr = frames(a.frames, a.seed)
     sf = SelfFilter(fr[0][3])
+    single = SelfFilter(
+        fr[0][3], gripper_margin=0.05, gripper_padding=0.01
+    )  # one 5 cm margin, as realtime_urdf_filter
     stats = {name: [] for name in HELD}
+    kept_single = {name: [] for name in HELD}
     times = []
     for model, cm, q, _camera, camera_T_world, frame, name in fr:
         for _ in range(3):
@@ -77,6 +81,9 @@ def main() -> None:
             res = sf.apply(frame.depth, shapes, camera_T_world)
             times.append(time.perf_counter() - t0)
         lab = frame.labels
+        kept_single[name].append(
+            1 - single.apply(frame.depth, shapes, camera_T_world).mask[lab == OBJECT].mean()
+        )
         stats[name].append(
             (
                 res.mask[lab == ROBOT].mean(),
@@ -86,12 +93,14 @@ def main() -> None:
         )
     print(f"{len(fr)} frames of {fr[0][3].width} x {fr[0][3].height}, seed {a.seed}\n")
     print(
-        "| held object | frames | robot pixels removed | object pixels kept | min kept |\n|---|---|---|---|---|"
+        "| held object | frames | robot pixels removed | object pixels kept | min kept | kept, one 5 cm margin |"
     )
+    print("|---|---|---|---|---|---|")
     for name, v in stats.items():
         v = np.array(v)
         print(
-            f"| {name} | {len(v)} | {100 * v[:, 0].mean():.2f} % | {100 * v[:, 1].mean():.2f} % | {100 * v[:, 1].min():.2f} % |"
+            f"| {name} | {len(v)} | {100 * v[:, 0].mean():.2f} % | {100 * v[:, 1].mean():.2f} % | "
+            f"{100 * v[:, 1].min():.2f} % | {100 * np.mean(kept_single[name]):.2f} % |"
         )
     t = np.array(times)
     print(f"\nfilter pass (FK + scene + render + mask): median {1000 * np.median(t):.1f} ms, "

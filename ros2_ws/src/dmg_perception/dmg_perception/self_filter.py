@@ -36,7 +36,10 @@ class SelfFilter:
     camera: Camera
     margin: float = 0.05  # m, realtime_urdf_filter's depth threshold
     gripper_margin: float = 0.006  # m, on links named gripper_*: keeps a held object
-    padding: float = 0.01  # m, primitives grown by this (calibration and model error)
+    padding: float = 0.01  # m, primitives grown by this (calibration and model error) ...
+    padding_per_metre: float = (
+        0.01  # ... but at most this times their distance (near the lens 1 cm is many pixels)
+    )
     gripper_padding: float = 0.002
     gripper_prefix: str = "gripper_"
 
@@ -50,8 +53,12 @@ class SelfFilter:
         verts, tris, owner, offset = [], [], [], 0
         for i, s in enumerate(shapes):
             grip = s.link.startswith(self.gripper_prefix)
-            V, F = primitive_mesh(s.kind, tuple(s.size), self.gripper_padding if grip else self.padding)
             T = camera_T_world @ s.world_T_shape
+            near = max(0.05, float(np.linalg.norm(T[:3, 3])) - max(s.size) / 2)
+            pad = min(self.gripper_padding if grip else self.padding, self.padding_per_metre * near)
+            V, F = primitive_mesh(
+                s.kind, tuple(s.size), round(pad * 2000) / 2000
+            )  # 0.5 mm steps: cached meshes
             verts.append(V @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32))
             tris.append(F + offset)
             owner.append(np.full(len(F), i))
