@@ -11,8 +11,6 @@ import yaml
 
 from dmg_perception.exceptions import CameraError
 
-KINECT_YAML = Path(__file__).resolve().parents[4] / "robots" / "yumi" / "config" / "kinect.yaml"
-
 
 @dataclass(frozen=True)
 class Camera:
@@ -34,8 +32,12 @@ class Camera:
             raise CameraError(f"bad camera intrinsics: {self}")
 
     @classmethod
-    def from_yaml(cls, path: str | Path = KINECT_YAML) -> Camera:
-        """The camera described by a YAML file with width, height, fx, fy, cx, cy (and ranges, noise)."""
+    def from_yaml(cls, path: str | Path | None = None) -> Camera:
+        """The camera of a YAML file with width, height, fx, fy, cx, cy (and ranges, noise); default the YuMi's Kinect."""
+        if path is None:
+            from yumi_description import config_path
+
+            path = config_path("kinect")
         data = yaml.safe_load(Path(path).read_text())
         keys = cls.__dataclass_fields__
         return cls(**{k: v for k, v in data.items() if k in keys})
