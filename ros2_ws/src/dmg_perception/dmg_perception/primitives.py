@@ -7,6 +7,8 @@ from functools import lru_cache
 import numpy as np
 import open3d as o3d
 
+from dmg_perception.shapes import ShapeError
+
 
 def _arrays(m: o3d.geometry.TriangleMesh) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(m.vertices, dtype=np.float32), np.asarray(m.triangles, dtype=np.uint32)
@@ -32,4 +34,4 @@ def primitive_mesh(kind: str, size: tuple[float, ...], padding: float = 0.0) -> 
         for s in (-1, 1):
             m += o3d.geometry.TriangleMesh.create_sphere(r, resolution=8).translate((0, 0, s * L / 2))
         return _arrays(m)
-    raise ValueError(f"unknown primitive kind {kind!r}")
+    raise ShapeError(f"unknown primitive kind {kind!r}")

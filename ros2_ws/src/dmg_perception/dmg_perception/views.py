@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from dmg_perception.camera import Camera, depth_to_points
+from dmg_perception.exceptions import CloudError
 from dmg_perception.render import kinect_noise, make_scene, render_depth
 from dmg_perception.shapes import Shape
 
@@ -64,4 +65,4 @@ def partial_view(
             P = P[np.linalg.norm(P - centre, axis=1) > rng.uniform(0.01, 0.025)]
         if len(P) >= min_points:
             return P
-    raise RuntimeError(f"no view of {shape.family} with {min_points} points in 20 tries")
+    raise CloudError(f"no view of {shape.family} with {min_points} points in 20 tries")
