@@ -11,10 +11,8 @@ an angle is lost when the object reaches farther than the finger length minus 2 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-import yaml
 
 from dmg_planner.exceptions import ParameterError
 
@@ -36,13 +34,6 @@ def noise_tolerance(contact_tol: float, noise: float) -> float:
     return float(max(contact_tol, min(NOISE_FACTOR * noise, MAX_CONTACT_TOL)))
 
 
-def gripper_yaml_path() -> Path:
-    """Path of robots/yumi/config/gripper.yaml (via the yumi_description package)."""
-    import yumi_description
-
-    return Path(yumi_description.__file__).parent.parent / "config" / "gripper.yaml"
-
-
 @dataclass
 class GripperModel:
     """Parallel gripper sizes [m] (defaults: robots/yumi/config/gripper.yaml)."""
@@ -61,12 +52,9 @@ class GripperModel:
     @classmethod
     def from_config(cls, contact_tol: float = 0.002, palm_margin: float = 0.002) -> GripperModel:
         """The YuMi gripper as robots/yumi/config/gripper.yaml describes it."""
-        try:
-            from yumi_description import load_config  # type: ignore[attr-defined]
+        from yumi_description import load_config
 
-            cfg = load_config("gripper")
-        except ImportError:
-            cfg = yaml.safe_load(gripper_yaml_path().read_text())
+        cfg = load_config("gripper")
         keys = ("finger_length", "finger_width", "finger_depth", "max_opening", "min_opening")
         keys += ("palm_width", "palm_depth")
         missing = [k for k in keys if k not in cfg]
