@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from dmg_perception.shapes import ycb_shape
 from dmg_planner.cloud import ObjectCloud
@@ -60,7 +61,7 @@ def measure(name: str, args, gripper):
     keys = ("offline", "offline plan only", "online scratch", "online 1-2-3", "online 1-2-1")
     rows = {k: [[] for _ in range(3)] for k in keys}
     ok = {k: [True] * 3 for k in rows}
-    for _ in range(args.repeats):
+    for _ in tqdm(range(args.repeats), desc=f"{name}: repeats", unit="repeat"):
         for i, (Gi, Gd) in enumerate(grasps):
             t0 = time.perf_counter()
             off = OfflineDMG.build(ObjectCloud(pts, nrm), gripper, DMGParams())

@@ -15,6 +15,7 @@ import argparse
 import time
 
 import numpy as np
+from tqdm import tqdm
 
 import yumi_description as yd
 from dmg_perception.camera import Camera
@@ -74,7 +75,7 @@ def main() -> None:
     stats = {name: [] for name in HELD}
     kept_single = {name: [] for name in HELD}
     times = []
-    for model, cm, q, _camera, camera_T_world, frame, name in fr:
+    for model, cm, q, _camera, camera_T_world, frame, name in tqdm(fr, desc="self-filter", unit="frame"):
         for _ in range(3):
             t0 = time.perf_counter()
             shapes = yd.link_shapes(model, cm, q, skip_links=yd.CAMERA_LINKS)
@@ -97,6 +98,8 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|")
     for name, v in stats.items():
+        if not v:
+            continue  # fewer frames than held objects
         v = np.array(v)
         print(
             f"| {name} | {len(v)} | {100 * v[:, 0].mean():.2f} % | {100 * v[:, 1].mean():.2f} % | "
