@@ -1,6 +1,7 @@
 """Benchmark of shape completion on held-out family members seen as noisy partial views.
 
     nice .venv/bin/python bench/bench_perception_completion.py [--per-class 10] [--seed 5000]
+        [--weights FILE] [--variants full,encoder,nopose,nopose-encoder] [--beta B] [--iterations N] [--lr-z LR]
 
 For each class, random instances from a seed the training never used, one rendered noisy partial
 view each (Kinect v2 model at 0.6 to 1.1 m, possibly a finger-sized hole), turned into a random
@@ -19,16 +20,16 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from dmg_perception.completion import ShapeCompleter
+from dmg_perception.completion import CompletionSettings, ShapeCompleter
 from dmg_perception.geometry import chamfer
 from dmg_perception.shapes import random_shape
 from dmg_perception.views import partial_view
 
-VARIANTS = {
-    "full (pose search + latent opt.)": dict(),
-    "encoder only (pose search, no latent opt.)": dict(iterations=0),
-    "no pose search (latent opt.)": dict(pose_search=False),
-    "no pose search, encoder only": dict(pose_search=False, iterations=0),
+ALL_VARIANTS = {  # key: (column title, overrides of the completion settings)
+    "full": ("full (pose search + latent opt.)", dict()),
+    "encoder": ("encoder only (pose search, no latent opt.)", dict(iterations=0)),
+    "nopose": ("no pose search (latent opt.)", dict(pose_search=False)),
+    "nopose-encoder": ("no pose search, encoder only", dict(pose_search=False, iterations=0)),
 }
 
 
@@ -36,16 +37,42 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--per-class", type=int, default=10)
     p.add_argument("--seed", type=int, default=5000)
-    p.add_argument("--weights")
+    p.add_argument("--weights", help="shape prior weights (default: the shipped ones)")
+    p.add_argument(
+        "--variants",
+        default=",".join(ALL_VARIANTS),
+        help="comma-separated subset of: " + ", ".join(ALL_VARIANTS),
+    )
+    p.add_argument("--classes", help="comma-separated subset of the classes (default: all the prior knows)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a completion setting, e.g. --set iterations=15 --set lr_z=0.03",
+    )
+    p.add_argument("--threads", type=int, default=2)
     a = p.parse_args()
-    torch.set_num_threads(2)
-    completer = ShapeCompleter(weights=a.weights)
+    torch.set_num_threads(a.threads)
+    settings = CompletionSettings()
+    for item in a.set:
+        name, _, value = item.partition("=")
+        if name not in settings.__dict__:
+            p.error(f"unknown completion setting {name!r}; known: {', '.join(settings.__dict__)}")
+        kind = type(getattr(settings, name))
+        setattr(settings, name, value.lower() in ("1", "true", "yes") if kind is bool else kind(value))
+    unknown = set(a.variants.split(",")) - set(ALL_VARIANTS)
+    if unknown:
+        p.error(f"unknown variants {sorted(unknown)}; known: {', '.join(ALL_VARIANTS)}")
+    chosen = {ALL_VARIANTS[k][0]: ALL_VARIANTS[k][1] for k in a.variants.split(",")}
+    completer = ShapeCompleter(weights=a.weights, settings=settings)
+    classes = a.classes.split(",") if a.classes else list(completer.classes)
     rng = np.random.default_rng(a.seed)
-    rows = {v: {c: [] for c in completer.classes} for v in VARIANTS}
-    partial_rows = {c: [] for c in completer.classes}
-    times = {v: [] for v in VARIANTS}
-    sizes = {c: [] for c in completer.classes}
-    for c in completer.classes:
+    rows = {v: {c: [] for c in classes} for v in chosen}
+    partial_rows = {c: [] for c in classes}
+    times = {v: [] for v in chosen}
+    sizes = {c: [] for c in classes}
+    for c in classes:
         for _ in range(a.per_class):
             shape = random_shape(c, rng)
             truth, _ = shape.sample_surface(30000, rng)
@@ -55,36 +82,35 @@ def main() -> None:
             dims = np.sort(shape.extent())[::-1]
             sizes[c].append(dims)
             partial_rows[c].append(chamfer(Pv, truth))
-            for v, kw in VARIANTS.items():
+            for v, kw in chosen.items():
                 t0 = time.perf_counter()
                 out = completer.complete(Pv, c, **kw)
                 times[v].append(time.perf_counter() - t0)
                 rows[v][c].append(chamfer(out.Po, truth))
-    dims = {c: np.mean(sizes[c], axis=0) for c in completer.classes}
+    dims = {c: np.mean(sizes[c], axis=0) for c in classes}
 
     def fmt(values: list[float], c: str) -> str:
         m = float(np.mean(values))
         rel = " / ".join(f"{100 * m / d:.2f}" for d in dims[c])
         return f"{1000 * m:.2f} mm ({rel} %)"
 
+    print(f"weights {a.weights or 'shipped'}, {settings}")
     print(f"held-out instances per class: {a.per_class}, seed {a.seed}\n")
-    print("| class | mean dims (cm) | Pv alone | " + " | ".join(VARIANTS) + " |")
-    print("|---|---|---|" + "---|" * len(VARIANTS))
-    for c in completer.classes:
+    print("| class | mean dims (cm) | Pv alone | " + " | ".join(chosen) + " |")
+    print("|---|---|---|" + "---|" * len(chosen))
+    for c in classes:
         d = " x ".join(f"{100 * x:.1f}" for x in dims[c])
         print(
             f"| {c} | {d} | {fmt(partial_rows[c], c)} | "
-            + " | ".join(fmt(rows[v][c], c) for v in VARIANTS)
+            + " | ".join(fmt(rows[v][c], c) for v in chosen)
             + " |"
         )
-    all_rel = {
-        v: np.mean([np.mean(rows[v][c]) / dims[c] for c in completer.classes], axis=0) for v in VARIANTS
-    }
-    pv_rel = np.mean([np.mean(partial_rows[c]) / dims[c] for c in completer.classes], axis=0)
+    all_rel = {v: np.mean([np.mean(rows[v][c]) / dims[c] for c in classes], axis=0) for v in chosen}
+    pv_rel = np.mean([np.mean(partial_rows[c]) / dims[c] for c in classes], axis=0)
     print("| mean over classes (relative) | | " + " / ".join(f"{100 * x:.2f}" for x in pv_rel) + " % | "
-          + " | ".join(" / ".join(f"{100 * x:.2f}" for x in all_rel[v]) + " %" for v in VARIANTS) + " |")  # fmt: skip
+          + " | ".join(" / ".join(f"{100 * x:.2f}" for x in all_rel[v]) + " %" for v in chosen) + " |")  # fmt: skip
     print("\n| variant | time per cloud, median (max) |\n|---|---|")
-    for v in VARIANTS:
+    for v in chosen:
         print(f"| {v} | {np.median(times[v]):.3f} s ({np.max(times[v]):.3f} s) |")
 
 

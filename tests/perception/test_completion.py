@@ -34,8 +34,10 @@ def test_latent_search_lowers_its_energy_and_beats_the_partial_view(completer, h
     """Equation (1) lowers its own objective; both completions beat Pv alone.
 
     Against the encoder alone the latent search is not a sure win on held-out instances of the
-    training families: it lowered the hammer error on the benchmark's 10 hammers (2.29 vs 2.57 mm)
-    but not on this one (docs/BENCHMARKS.md). So only "no large regression" is asserted here.
+    training families: with the defaults it lowered the hammer error on the benchmark's 10 hammers
+    of seed 5000 (2.37 vs 2.57 mm) but raised it on the 3 of seed 6000 (2.56 vs 2.22 mm), also
+    with a prior trained at KL weight 0.1 (docs/BENCHMARKS.md). So only "no large regression" is
+    asserted here; the issue's "beats the encoder alone" test is not written.
     """
     Pv, truth = held_out_hammer
     encoder_only = completer.complete(Pv, "hammer", iterations=0)

@@ -5,7 +5,7 @@
 
 Diff is the one-way Chamfer distance from the transformed visible points to the decoded cloud.
 T is a rotation from the PCA main axes of Pv (every order and direction of the axes, the 24 proper
-rotations among them), refined by an axis-angle vector through Rodrigues' formula, and a
+rotations among them), optionally refined (refine_pose) by an axis-angle vector through Rodrigues' formula and a
 translation; each candidate is scored by the energy of (1) at its own z_init (the expansion at
 z_init as the surrogate of the inner maximisation), and the best is kept. Pr is decoded densely
 from z* and brought back into the object frame; Po = Pv + Pr with certainty f and outward normals.
@@ -43,11 +43,11 @@ class CompletionSettings:
     """Parameters of completion (the node's ROS parameters carry the same names)."""
 
     beta: float = 1e-5  # weight of -log p(z) against the one-way Chamfer distance in metres
-    iterations: int = 40  # Adam steps of equation (1)
-    lr_z: float = 0.01
+    iterations: int = 20  # Adam steps of equation (1)
+    lr_z: float = 0.02
     lr_pose: float = 0.001  # for the axis-angle vector (rad) and the translation (m)
     pose_search: bool = True  # equation (2) over the PCA axes; off: Pv is taken as it comes, centred
-    refine_pose: bool = True  # optimise T together with z in (1)
+    refine_pose: bool = False  # also optimise T (axis-angle, translation) in (1); off: T of (2) kept
     n_in: int = 512  # points of Pv given to the encoder (as in training)
     n_fit: int = 512  # points of Pv in the Chamfer term of (1)
     search_grid: int = 3  # (u, v) grid per coarse point when scoring the poses of (2)

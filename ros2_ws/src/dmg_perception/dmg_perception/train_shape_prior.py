@@ -1,6 +1,6 @@
 """Train the shape prior (dmg-train-shape-prior). Settings first; run with --help to override a few.
 
-    nice dmg-train-shape-prior                     # the shipped model: about 20-30 min on 2 cores
+    nice dmg-train-shape-prior                     # the shipped model: measured 31 min on 2 cores
     nice dmg-train-shape-prior --ship              # ... and write it over the shipped weights
 
 Data: random members of each family with their noisy partial views (dmg_perception.dataset), a
@@ -49,7 +49,7 @@ class Settings:
     lr: float = 1e-3
     lr_final: float = 5e-5
     alpha_fine: float = 1.0
-    kl_weight: float = 0.01  # per nat, against Chamfer in mm
+    kl_weight: float = 0.01  # per nat, against Chamfer in mm (0.1 was worse: docs/BENCHMARKS.md)
     eval_every: int = 250
     threads: int = 2
 
