@@ -25,6 +25,12 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "demo"
 BIN = Path(sys.executable).parent
 BAG = ROOT / "bags" / "hammer_right_grasp"
+# Perception: complete every frame, with 40 Adam steps of equation (1) refining the pose too (the
+# settings the demo's task was chosen on; the node's defaults trade them for speed, see docs/PERCEPTION.md).
+PERCEPTION = [
+    "-p", "object_class:=hammer", "-p", "completion_period:=0.0001",
+    "-p", "iterations:=40", "-p", "lr_z:=0.01", "-p", "refine_pose:=true",
+]  # fmt: skip
 # The planner parameters of the paper's partial-shape experiments (Sec. V-B).
 PARTIAL = {"le": 0.010, "be": 8.0, "zeta": 0.003, "xi_uncertain": 0.5, "max_it": 300.0}
 
@@ -102,9 +108,7 @@ def main() -> int:
         f.unlink()
     procs = [
         start("planner_node", "--ros-args", "-p", f"graph_dir:={graph_dir}"),
-        start(
-            "perception_node", "--ros-args", "-p", "object_class:=hammer", "-p", "completion_period:=0.0001"
-        ),
+        start("perception_node", "--ros-args", *PERCEPTION),
     ]
     rclpy.init()
     node = Node("dmg_demo")

@@ -49,6 +49,8 @@ class PerceptionNode(Node):
             "beta": d.beta,
             "iterations": d.iterations,
             "pose_search": d.pose_search,
+            "lr_z": d.lr_z,
+            "refine_pose": d.refine_pose,
             "weights": "",
             "margin": 0.05,
             "gripper_margin": 0.006,
@@ -156,6 +158,8 @@ class PerceptionNode(Node):
             beta=beta if beta > 0 else self.param("beta"),
             iterations=iterations if iterations > 0 else self.param("iterations"),
             pose_search=self.param("pose_search"),
+            lr_z=self.param("lr_z"),
+            refine_pose=self.param("refine_pose"),
         )
 
     def on_complete_shape(self, request: CompleteShape.Request, response: CompleteShape.Response):
