@@ -273,3 +273,15 @@ def test_a_lone_outlier_blocks_angles_only_when_one_hit_is_enough(box, gripper):
     assert not gripper.free_angles(P, p, Y, r, 0.03, 36)[27]
     tolerant = dataclasses.replace(gripper, min_hits=3)
     assert tolerant.free_angles(P, p, Y, r, 0.03, 36)[27]
+
+
+def test_ply_from_dmg_complete_keeps_certainty_and_normals(tmp_path):
+    from dmg_perception.cloud_io import write_completed_ply
+    from dmg_planner.cloud import load_cloud
+
+    truth = box_cloud(3000)
+    f = np.where(truth.points[:, 0] > 0, 0.9, 0.5)
+    write_completed_ply(tmp_path / "po.ply", truth.points, truth.normals, f)
+    cloud = load_cloud(tmp_path / "po.ply")
+    assert np.allclose(cloud.f, f, atol=1e-6)
+    assert np.allclose(cloud.normals, truth.normals, atol=1e-5)

@@ -35,6 +35,11 @@ def read_cloud(path: str | Path) -> np.ndarray:
 
 def read_ply(path: str | Path) -> np.ndarray:
     """All vertex properties of an ASCII or binary little-endian PLY file as an (N, K) float array."""
+    return np.stack(list(read_ply_columns(path).values()), axis=1)
+
+
+def read_ply_columns(path: str | Path) -> dict[str, np.ndarray]:
+    """The vertex properties of an ASCII or binary little-endian PLY file by name (x, y, z first)."""
     data = Path(path).read_bytes()
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
@@ -63,12 +68,13 @@ def read_ply(path: str | Path) -> np.ndarray:
         raise CloudError(f"{path}: the first vertex properties must be x, y, z, got {names[:3]}")
     if fmt == "ascii":
         rows = body.decode("ascii").split("\n")[:count]
-        return np.array([[float(v) for v in r.split()[: len(props)]] for r in rows], dtype=float).reshape(
+        A = np.array([[float(v) for v in r.split()[: len(props)]] for r in rows], dtype=float).reshape(
             count, -1
         )
+        return {n: A[:, i] for i, n in enumerate(names)}
     if fmt == "binary_little_endian":
         arr = np.frombuffer(body, dtype=np.dtype(props), count=count)
-        return np.stack([arr[n].astype(float) for n in names], axis=1)
+        return {n: arr[n].astype(float) for n in names}
     raise CloudError(f"{path}: unsupported PLY format {fmt}")
 
 

@@ -199,7 +199,18 @@ def load_cloud(path: str | Path) -> ObjectCloud:
             if "points" not in Z:
                 raise CloudError(f"{path}: no 'points' array")
             return ObjectCloud(Z["points"], Z.get("normals"), Z.get("f"))
-        if suffix in (".ply", ".pcd"):
+        if suffix == ".ply":  # by property name, so the certainty dmg-complete writes is kept
+            from dmg_perception.cloud_io import read_ply_columns
+
+            cols = read_ply_columns(path)
+            normals = (
+                np.stack([cols[k] for k in ("nx", "ny", "nz")], axis=1)
+                if {"nx", "ny", "nz"} <= set(cols)
+                else None
+            )
+            P = np.stack([cols["x"], cols["y"], cols["z"]], axis=1)
+            return ObjectCloud(P, normals, cols.get("certainty"))
+        if suffix == ".pcd":
             import open3d as o3d
 
             pcd = o3d.io.read_point_cloud(str(path))
