@@ -13,7 +13,6 @@ from dmg_perception.scene import RenderedFrame, render_frame
 from dmg_perception.shapes import pose, ycb_shape
 
 # Right arm in front of the body, gripper 1.1 m from the Kinect, the YCB hammer's handle between the fingers.
-RIGHT_ARM = [0.517, -1.225, -0.603, -0.324, 2.55, -0.886, -0.721]
 FINGER = 0.0145  # per finger: the handle's radius
 tcp_T_hammer = pose((0.05, 0.0, 0.0))  # noqa: N816  # handle axis along the gripper's x, through the grasp centre
 
@@ -37,7 +36,7 @@ def _scene(with_table_and_clutter: bool) -> HeldObjectScene:
 
     model, cm, _ = yd.load_models()
     data = model.createData()
-    q = yd.configuration(model, right=RIGHT_ARM, left=yd.NEUTRAL["left"], finger=FINGER)
+    q = yd.configuration(model, right=yd.RIGHT_ARM_IN_VIEW, left=yd.NEUTRAL["left"], finger=FINGER)
     world_T_camera = yd.frame_pose(model, data, q, yd.CAMERA_FRAME)
     world_T_tcp = yd.frame_pose(model, data, q, "gripper_r_tcp")
     shapes = yd.link_shapes(model, cm, q, skip_links=yd.CAMERA_LINKS)

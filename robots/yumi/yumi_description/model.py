@@ -27,6 +27,9 @@ NEUTRAL: dict[str, list[float]] = {
     "right": [-0.23, -1.82, -1.0, 0.0, 2.0, -1.4, 0.0],
     "left": [0.3, -2.0, 0.8, 0.0, 1.0, 1.6, -0.5],
 }
+# The right arm with its gripper in front of the body, about 1.1 m from the Kinect and inside its
+# image (chain order, rad); found by hand for the simulated scenes and the perception tests.
+RIGHT_ARM_IN_VIEW: list[float] = [0.517, -1.225, -0.603, -0.324, 2.55, -0.886, -0.721]
 # The order a YuMi driver publishes joint_states in: right arm, left arm, then the fingers.
 JOINT_STATE_NAMES: list[str] = [
     *ARM_JOINTS["right"],

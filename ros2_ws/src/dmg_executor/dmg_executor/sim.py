@@ -18,9 +18,6 @@ from dmg_perception.cloud_msg import fill_image
 from dmg_perception.scene import render_frame
 from dmg_perception.shapes import Shape, pose, ycb_shape
 
-# The right arm with its gripper in front of the body, about 1.1 m from the Kinect (chain order).
-RIGHT_ARM_IN_VIEW = [0.517, -1.225, -0.603, -0.324, 2.55, -0.886, -0.721]
-
 
 def stamp(t_ns: int) -> Time:
     """A builtin_interfaces/Time of t_ns nanoseconds."""
@@ -33,7 +30,7 @@ class HeldObjectSim:
 
     shape: Shape = field(default_factory=lambda: ycb_shape("hammer"))
     tcp_T_object: np.ndarray = field(default_factory=lambda: pose((0.05, 0.0, 0.0)))
-    right_arm: list[float] = field(default_factory=lambda: list(RIGHT_ARM_IN_VIEW))
+    right_arm: list[float] = field(default_factory=lambda: list(yd.RIGHT_ARM_IN_VIEW))
     finger: float | None = (
         None  # each finger's travel (m); None: half the object's width along the grasp line
     )
