@@ -88,3 +88,17 @@ def test_player_refuses_a_broken_bag(tmp_path, launch_node):
     player = launch_node(["dmg-play-bag", str(tmp_path / "missing")])
     assert player.proc.wait(30) == 2
     assert "not a rosbag2" in player.output() or "cannot read" in player.output()
+
+
+def test_record_sim_refuses_grasps_the_gripper_cannot_make(tmp_path, capsys):
+    from dmg_executor.bag_player import record_sim_main
+
+    assert (
+        record_sim_main(["--out", str(tmp_path / "a"), "--object", "gelatin_box"]) == 2
+    )  # grasp line misses it
+    assert "does not pass through the object" in capsys.readouterr().err
+    wide = ["--out", str(tmp_path / "b"), "--object", "gelatin_box", "--grasp-x", "0.0"]
+    assert record_sim_main(wide) == 2  # 73 mm across: wider than the 50 mm stroke
+    assert "the gripper opens 0 to 50 mm" in capsys.readouterr().err
+    assert record_sim_main(["--out", str(tmp_path / "c"), "--object", "nope"]) == 2
+    assert not any(tmp_path.iterdir())  # nothing half written

@@ -100,24 +100,30 @@ def record_sim_main(argv: list[str] | None = None) -> int:
     """dmg-record-sim: record a session of the simulated YuMi holding a YCB stand-in into a bag."""
     from dmg_executor.bag import write_bag
     from dmg_executor.sim import HeldObjectSim
-    from dmg_perception.shapes import ShapeError, ycb_shape
+    from dmg_perception.shapes import pose, ycb_shape
 
     ap = argparse.ArgumentParser(prog="dmg-record-sim", description=record_sim_main.__doc__)
     ap.add_argument("--out", required=True, help="new rosbag2 folder to write")
     ap.add_argument("--object", default="hammer", help="YCB stand-in held by the right gripper")
     ap.add_argument("--frames", type=int, default=5, help="Kinect frames to record (30 Hz)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the depth noise")
+    ap.add_argument(
+        "--grasp-x",
+        type=float,
+        default=-0.05,
+        help="where along its x axis the object is held [m, object frame] (default: the hammer's handle)",
+    )
     args = ap.parse_args(argv)
     try:
         if args.frames <= 0:
             raise BagError(f"--frames must be positive, got {args.frames}")
-        sim = HeldObjectSim(shape=ycb_shape(args.object))
+        sim = HeldObjectSim(shape=ycb_shape(args.object), tcp_T_object=pose((-args.grasp_x, 0.0, 0.0)))
         frames = tqdm(
             sim.session(args.frames, seed=args.seed), total=5 * args.frames, desc="recording", unit="msg"
         )
         print(write_bag(args.out, frames))
         return 0
-    except (BagError, ShapeError) as e:
+    except (BagError, ValueError) as e:  # ShapeError and the simulator's grasp errors are ValueErrors
         print(f"dmg-record-sim: {e}", file=sys.stderr)
         return 2
 

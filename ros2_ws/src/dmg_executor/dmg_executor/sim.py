@@ -38,6 +38,11 @@ class HeldObjectSim:
     def __post_init__(self):
         if self.finger is None:
             self.finger = self.width_at_grasp() / 2
+        stroke = float(yd.load_config("gripper")["stroke_per_finger"])
+        if not 0.0 <= self.finger <= stroke:
+            raise ValueError(
+                f"the object is {2000 * self.finger:.0f} mm wide at the grasp; the gripper opens 0 to {2000 * stroke:.0f} mm"
+            )
         self.model, self.collision_model, _ = yd.load_models()
         self.data = self.model.createData()
         self.camera = Camera.from_yaml(yd.config_path("kinect"))
@@ -54,7 +59,7 @@ class HeldObjectSim:
         tcp_P = P @ self.tcp_T_object[:3, :3].T + self.tcp_T_object[:3, 3]
         near_line = np.hypot(tcp_P[:, 0], tcp_P[:, 2]) < 0.004
         if not near_line.any():
-            raise ValueError("the grasp line does not pass through the object")
+            raise ValueError("the grasp line does not pass through the object: hold it elsewhere")
         return float(np.ptp(tcp_P[near_line, 1]))
 
     def depth(self, rng: np.random.Generator) -> np.ndarray:
