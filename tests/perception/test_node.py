@@ -73,8 +73,17 @@ def _joint_state(scene, stamp) -> JointState:
 def test_topics_on_a_rendered_frame_and_bad_frames(perception, ros_client_node, call, held_hammer):
     node = ros_client_node
     got: dict[str, list] = {"pv": [], "po": [], "mask": []}
-    node.create_subscription(PointCloud2, "/perception/visible_cloud", got["pv"].append, 5)
-    node.create_subscription(PointCloud2, "/perception/completed_cloud", got["po"].append, 5)
+    arrivals: list[tuple[str, float]] = []  # (topic, stamp) in the order they arrive
+
+    def keep(kind: str):
+        def cb(msg):
+            got[kind].append(msg)
+            arrivals.append((kind, msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec))
+
+        return cb
+
+    node.create_subscription(PointCloud2, "/perception/visible_cloud", keep("pv"), 5)
+    node.create_subscription(PointCloud2, "/perception/completed_cloud", keep("po"), 5)
     node.create_subscription(Image, "/perception/mask", got["mask"].append, 5)
     pub_info = node.create_publisher(CameraInfo, "/kinect/depth/camera_info", 5)
     pub_js = node.create_publisher(JointState, "/joint_states", 50)
@@ -97,9 +106,15 @@ def test_topics_on_a_rendered_frame_and_bad_frames(perception, ros_client_node, 
     assert perception.proc.poll() is None and not got["pv"]
     # a good frame
     deadline = time.monotonic() + 30
-    while not (got["pv"] and got["po"] and got["mask"]) and time.monotonic() < deadline:
+    while not (got["pv"] and len(got["po"]) >= 2 and got["mask"]) and time.monotonic() < deadline:
         send(depth_mm, "16UC1", _camera_info(held_hammer), 0.5)
     assert got["pv"] and got["po"] and got["mask"], perception.output()
+    assert got["pv"][-1].header.frame_id == got["po"][-1].header.frame_id == "gripper_r_tcp"
+    # completion runs beside the depth stream: newer frames' Pv arrive before an older frame's Po
+    assert any(
+        kind == "po" and any(k == "pv" and s > stamp for k, s in arrivals[:i])
+        for i, (kind, stamp) in enumerate(arrivals)
+    ), arrivals
     Pv = msg_to_columns(got["pv"][-1])
     assert len(Pv["x"]) > 1000
     mask = np.frombuffer(bytes(got["mask"][-1].data), np.uint8)

@@ -101,7 +101,7 @@ class ShapeCompleter:
                     f"shape prior weights not found: {path} (train them: dmg-train-shape-prior --ship)"
                 )
             model = ShapePrior.load(path)
-        self.model = model.eval()
+        self.model = model.eval().requires_grad_(False)  # (1) differentiates z and T only
         self.settings = settings or CompletionSettings()
 
     @property

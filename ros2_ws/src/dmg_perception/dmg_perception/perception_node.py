@@ -3,17 +3,21 @@
 A thin rclpy adapter over dmg_perception.pipeline and dmg_perception.completion. Each depth image
 is matched to the joint state nearest its stamp (within max_stamp_skew); the robot is filtered
 out, the held object segmented into the gripper frame (Pv), and at most every completion_period
-seconds completed with the shape prior (Po). Bad input is logged and skipped, never fatal.
+seconds completed with the shape prior (Po). Completion runs in a worker thread on the newest Pv,
+so depth frames keep flowing while it works; the ~/complete_shape service has its own callback
+group. Bad input is logged and skipped, never fatal.
 """
 
 from __future__ import annotations
 
 import bisect
 import collections
+import threading
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
@@ -44,7 +48,7 @@ class PerceptionNode(Node):
             "joint_states_topic": "/joint_states",
             "camera_frame": "kinect_depth_optical_frame",
             "gripper_frame": "gripper_r_tcp",
-            "object_frame": "object",
+            "object_frame": "",  # frame_id of Pv and Po; empty: the gripper frame they are expressed in
             "object_class": "hammer",
             "beta": d.beta,
             "iterations": d.iterations,
@@ -70,6 +74,10 @@ class PerceptionNode(Node):
         self.joint_stamps: collections.deque = collections.deque(maxlen=200)
         self.joint_msgs: collections.deque = collections.deque(maxlen=200)
         self.last_completion = -np.inf
+        self.completion_lock = threading.Lock()  # one completion at a time (worker or service)
+        self.job_ready = threading.Condition()
+        self.job = None  # the newest (Pv, stamp, frame) waiting for the worker
+        self.stopping = False
         self.pub_depth = self.create_publisher(Image, "~/filtered_depth", 5)
         self.pub_mask = self.create_publisher(Image, "~/mask", 5)
         self.pub_pv = self.create_publisher(PointCloud2, "~/visible_cloud", 5)
@@ -77,7 +85,14 @@ class PerceptionNode(Node):
         self.create_subscription(CameraInfo, g("camera_info_topic"), self.on_camera_info, 5)
         self.create_subscription(JointState, g("joint_states_topic"), self.on_joint_state, 50)
         self.create_subscription(Image, g("depth_topic"), self.on_depth, qos_profile_sensor_data)
-        self.create_service(CompleteShape, "~/complete_shape", self.on_complete_shape)
+        self.create_service(
+            CompleteShape,
+            "~/complete_shape",
+            self.on_complete_shape,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
+        self.worker = threading.Thread(target=self.completion_worker, name="completion", daemon=True)
+        self.worker.start()
         self.get_logger().info(f"perception ready: classes {', '.join(self.completer.classes)}")
 
     def param(self, name: str):
@@ -142,25 +157,52 @@ class PerceptionNode(Node):
         self.pub_mask.publish(fill_image(Image(), r.mask.astype(np.uint8) * 255, "mono8", cam_frame, stamp))
         if r.Pv is None:
             raise PerceptionError(r.message)
-        frame = self.param("object_frame")
+        frame = self.param("object_frame") or self.param("gripper_frame")
         self.pub_pv.publish(cloud_to_msg(PointCloud2(), xyz_columns(r.Pv), frame, stamp))
         now = stamp_seconds(stamp)
         period = self.param("completion_period")
         if period > 0 and now - self.last_completion >= period:
             self.last_completion = now
-            c = self.complete(r.Pv, self.param("object_class"), 0.0, 0)
-            self.pub_po.publish(cloud_to_msg(PointCloud2(), xyz_columns(c.Po, c.normals, c.f), frame, stamp))
+            with self.job_ready:  # replaces a job the worker has not started: the newest view wins
+                self.job = (r.Pv, stamp, frame)
+                self.job_ready.notify()
+
+    def completion_worker(self) -> None:
+        """Complete the newest queued Pv and publish Po, until the node is destroyed."""
+        while True:
+            with self.job_ready:
+                self.job_ready.wait_for(lambda: self.job is not None or self.stopping)
+                if self.stopping:
+                    return
+                (Pv, stamp, frame), self.job = self.job, None
+            try:
+                c = self.complete(Pv, self.param("object_class"), 0.0, 0)
+            except (PerceptionError, ValueError, KeyError) as e:
+                self.get_logger().warn(f"completion failed: {e}")
+                continue
+            if not self.stopping:
+                self.pub_po.publish(
+                    cloud_to_msg(PointCloud2(), xyz_columns(c.Po, c.normals, c.f), frame, stamp)
+                )
 
     def complete(self, Pv: np.ndarray, object_class: str, beta: float, iterations: int):
-        return self.completer.complete(
-            Pv,
-            object_class or self.param("object_class"),
-            beta=beta if beta > 0 else self.param("beta"),
-            iterations=iterations if iterations > 0 else self.param("iterations"),
-            pose_search=self.param("pose_search"),
-            lr_z=self.param("lr_z"),
-            refine_pose=self.param("refine_pose"),
-        )
+        with self.completion_lock:
+            return self.completer.complete(
+                Pv,
+                object_class or self.param("object_class"),
+                beta=beta if beta > 0 else self.param("beta"),
+                iterations=iterations if iterations > 0 else self.param("iterations"),
+                pose_search=self.param("pose_search"),
+                lr_z=self.param("lr_z"),
+                refine_pose=self.param("refine_pose"),
+            )
+
+    def destroy_node(self) -> None:
+        with self.job_ready:
+            self.stopping = True
+            self.job_ready.notify()
+        self.worker.join(timeout=10.0)
+        super().destroy_node()
 
     def on_complete_shape(self, request: CompleteShape.Request, response: CompleteShape.Response):
         try:
@@ -169,7 +211,7 @@ class PerceptionNode(Node):
         except (PerceptionError, ValueError, KeyError) as e:
             response.success, response.message = False, str(e)
             return response
-        frame = request.partial.header.frame_id or self.param("object_frame")
+        frame = request.partial.header.frame_id or self.param("object_frame") or self.param("gripper_frame")
         cloud_to_msg(
             response.completed, xyz_columns(c.Po, c.normals, c.f), frame, request.partial.header.stamp
         )
@@ -185,7 +227,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = PerceptionNode()
-        rclpy.spin(node)
+        rclpy.spin(node, executor=MultiThreadedExecutor(num_threads=2))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
