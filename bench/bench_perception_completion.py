@@ -52,6 +52,12 @@ def main() -> None:
         help="override a completion setting, e.g. --set iterations=15 --set lr_z=0.03",
     )
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument(
+        "--truth-points",
+        type=int,
+        default=200000,
+        help="samples of the true surface (few of them add their own spacing to the Chamfer distance)",
+    )
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     settings = CompletionSettings()
@@ -75,7 +81,7 @@ def main() -> None:
     for c in classes:
         for _ in range(a.per_class):
             shape = random_shape(c, rng)
-            truth, _ = shape.sample_surface(30000, rng)
+            truth, _ = shape.sample_surface(a.truth_points, rng)
             R = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
             Pv = partial_view(shape, rng) @ R.T
             truth = truth @ R.T

@@ -34,18 +34,17 @@ def test_latent_search_lowers_its_energy_and_beats_the_partial_view(completer, h
     """Equation (1) lowers its own objective; both completions beat Pv alone.
 
     Against the encoder alone the latent search is not a sure win on held-out instances of the
-    training families: with the defaults it lowered the hammer error on the benchmark's 10 hammers
-    of seed 5000 (2.37 vs 2.57 mm) but raised it on the 3 of seed 6000 (2.56 vs 2.22 mm), also
-    with a prior trained at KL weight 0.1 (docs/BENCHMARKS.md). So only "no large regression" is
-    asserted here; the issue's "beats the encoder alone" test is not written.
+    training families (docs/BENCHMARKS.md: better on some seeds, worse on others, neutral on
+    average), so only "no large regression" is asserted; the issue's "beats the encoder alone"
+    test is not written.
     """
     Pv, truth = held_out_hammer
     encoder_only = completer.complete(Pv, "hammer", iterations=0)
     full = completer.complete(Pv, "hammer")
-    assert full.energy < 0.95 * encoder_only.energy
+    assert full.energy < 0.97 * encoder_only.energy
     assert chamfer(full.Po, truth) < 0.85 * chamfer(Pv, truth)
     assert chamfer(encoder_only.Po, truth) < 0.85 * chamfer(Pv, truth)
-    assert chamfer(full.decoded, truth) < 1.3 * chamfer(encoder_only.decoded, truth)
+    assert chamfer(full.decoded, truth) < 1.15 * chamfer(encoder_only.decoded, truth)
 
 
 def test_pose_search_finds_the_orientation(completer, held_out_hammer):

@@ -43,8 +43,8 @@ class CompletionSettings:
     """Parameters of completion (the node's ROS parameters carry the same names)."""
 
     beta: float = 1e-5  # weight of -log p(z) against the one-way Chamfer distance in metres
-    iterations: int = 20  # Adam steps of equation (1)
-    lr_z: float = 0.02
+    iterations: int = 10  # Adam steps of equation (1)
+    lr_z: float = 0.005  # small steps: (1) helps in its first steps, larger ones overfit the noisy Pv
     lr_pose: float = 0.001  # for the axis-angle vector (rad) and the translation (m)
     pose_search: bool = True  # equation (2) over the PCA axes; off: Pv is taken as it comes, centred
     refine_pose: bool = False  # also optimise T (axis-angle, translation) in (1); off: T of (2) kept

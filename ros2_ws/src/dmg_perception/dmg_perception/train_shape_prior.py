@@ -43,6 +43,8 @@ class Settings:
     seed: int = 0
     n_in: int = 512  # points of a partial view fed to the encoder
     n_gt: int = 1024  # points of the full cloud
+    n_coarse: int = 256  # coarse points of the decoder (PriorConfig)
+    patch: float = 0.05  # half side of each coarse point's (u, v) patch, network units (PriorConfig)
     fine_per_coarse: int = 4  # random (u, v) per coarse point while training
     batch: int = 32
     steps: int = 4000
@@ -130,7 +132,7 @@ def train(s: Settings, progress: bool = True, resume: bool = False) -> dict:
         s.seed + 1000,
     )
     t_data = time.time() - t0
-    model = ShapePrior(PriorConfig(classes=tuple(s.classes)))
+    model = ShapePrior(PriorConfig(classes=tuple(s.classes), n_coarse=s.n_coarse, patch=s.patch))
     opt = torch.optim.Adam(model.parameters(), lr=s.lr)
     step, best, history = 0, math.inf, {"loss": [], "val_chamfer": [], "data_s": t_data}
     ckpt = out / "checkpoint.pt"
