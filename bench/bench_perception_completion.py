@@ -72,6 +72,7 @@ def main() -> None:
         p.error(f"unknown variants {sorted(unknown)}; known: {', '.join(ALL_VARIANTS)}")
     chosen = {ALL_VARIANTS[k][0]: ALL_VARIANTS[k][1] for k in a.variants.split(",")}
     completer = ShapeCompleter(weights=a.weights, settings=settings)
+    first_call = completer.warm_up()  # torch's one-time set-up, paid once per process (the node: at start)
     classes = a.classes.split(",") if a.classes else list(completer.classes)
     rng = np.random.default_rng(a.seed)
     rows = {v: {c: [] for c in classes} for v in chosen}
@@ -115,6 +116,7 @@ def main() -> None:
     pv_rel = np.mean([np.mean(partial_rows[c]) / dims[c] for c in classes], axis=0)
     print("| mean over classes (relative) | | " + " / ".join(f"{100 * x:.2f}" for x in pv_rel) + " % | "
           + " | ".join(" / ".join(f"{100 * x:.2f}" for x in all_rel[v]) + " %" for v in chosen) + " |")  # fmt: skip
+    print(f"\nfirst completion in the process (warm-up, not counted below): {first_call:.3f} s")
     print("\n| variant | time per cloud, median (max) |\n|---|---|")
     for v in chosen:
         print(f"| {v} | {np.median(times[v]):.3f} s ({np.max(times[v]):.3f} s) |")

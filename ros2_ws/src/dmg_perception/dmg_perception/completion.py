@@ -108,6 +108,14 @@ class ShapeCompleter:
     def classes(self) -> tuple[str, ...]:
         return self.model.cfg.classes
 
+    def warm_up(self) -> float:
+        """One completion of a synthetic cloud, so that torch's one-time set-up (about 1 s) is not paid
+        by the first real request; returns its seconds."""
+        rng = np.random.default_rng(0)
+        u = rng.normal(size=(600, 3))
+        P = u / np.linalg.norm(u, axis=1, keepdims=True) * (0.1, 0.03, 0.02)
+        return self.complete(P[P[:, 2] > 0], self.classes[0]).seconds
+
     def _energy(
         self,
         X: torch.Tensor,

@@ -68,6 +68,7 @@ class PerceptionNode(Node):
         g = lambda k: self.get_parameter(k).value  # noqa: E731
         self.robot = RobotView(g("camera_frame"), g("gripper_frame"), tuple(g("skip_links")))
         self.completer = ShapeCompleter(weights=g("weights") or None)
+        warm = self.completer.warm_up()  # before the service exists: ready means fast
         self.segmenter = Segmenter()
         self.camera: Camera | None = None
         self.self_filter: SelfFilter | None = None
@@ -93,7 +94,9 @@ class PerceptionNode(Node):
         )
         self.worker = threading.Thread(target=self.completion_worker, name="completion", daemon=True)
         self.worker.start()
-        self.get_logger().info(f"perception ready: classes {', '.join(self.completer.classes)}")
+        self.get_logger().info(
+            f"perception ready: classes {', '.join(self.completer.classes)} (warm-up {warm:.1f} s)"
+        )
 
     def param(self, name: str):
         return self.get_parameter(name).value
