@@ -28,6 +28,7 @@ def test_a_few_steps_lower_the_loss(tmp_path):
         or h["best_val_chamfer"] < h["val_chamfer"][0][1] + 1e-9
     )
     assert (tmp_path / "checkpoint.pt").exists()
+    assert (tmp_path / "training.png").stat().st_size > 10000  # the curves, drawn
     model = ShapePrior.load(tmp_path / "shape_prior.pt")
     assert model.cfg.classes == ("hammer", "spoon")
     h2 = train(Settings(**{**s.__dict__, "steps": 45}), progress=False, resume=True)  # resumes at step 40

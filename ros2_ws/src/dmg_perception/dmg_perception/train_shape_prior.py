@@ -1,13 +1,13 @@
 """Train the shape prior (dmg-train-shape-prior). Settings first; run with --help to override a few.
 
-    nice dmg-train-shape-prior                     # the shipped model: measured 31 min on 2 cores
+    nice dmg-train-shape-prior                     # the shipped model: measured 26 min 19 s on 2 cores
     nice dmg-train-shape-prior --ship              # ... and write it over the shipped weights
 
 Data: random members of each family with their noisy partial views (dmg_perception.dataset), a
 training split and a held-out split from different seeds. Loss per sample (denoising VAE):
 Chamfer(coarse, full) + ALPHA_FINE * Chamfer(fine, full), in mm, + KL_WEIGHT * KL(q(z|Pv) || N(0, I)).
 Checkpoints (model, optimiser, step) go to OUT/checkpoint.pt every EVAL_EVERY steps, the best
-model on the held-out split to OUT/shape_prior.pt.
+model on the held-out split to OUT/shape_prior.pt, the loss and held-out curves to OUT/training.png.
 """
 
 from __future__ import annotations
@@ -99,6 +99,30 @@ def evaluate(model: ShapePrior, data: ShapeSet, s: Settings) -> float:
     return float(torch.cat(out).mean())
 
 
+def plot_history(history: dict, path: str | Path) -> None:
+    """The training loss (smoothed) and the held-out Chamfer against the step, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    loss = np.asarray(history["loss"])
+    k = min(50, len(loss))
+    smooth = np.convolve(loss, np.ones(k) / k, mode="valid")
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.5))
+    a.plot(np.arange(len(smooth)) + k, smooth)
+    a.set(xlabel="step", ylabel="loss (Chamfer mm + KL)", title="training loss, 50-step mean", yscale="log")
+    if history["val_chamfer"]:
+        steps, val = zip(*history["val_chamfer"], strict=True)
+        b.plot(steps, 1000 * np.asarray(val), "o-")
+    b.set(xlabel="step", ylabel="mm", title="held-out Chamfer of the decoder")
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def load_or_make(path: Path, s: Settings, shapes: int, views: int, seed: int) -> ShapeSet:
     """A data set cached on disk under `path`, generated the first time."""
     if path.exists():
@@ -179,6 +203,7 @@ def train(s: Settings, progress: bool = True, resume: bool = False) -> dict:
     bar.close()
     history["train_s"] = time.time() - t0
     history["best_val_chamfer"] = best
+    plot_history(history, out / "training.png")
     return history
 
 
