@@ -23,11 +23,11 @@ def perception(launch_node):
     )
 
 
-def request(P: np.ndarray, object_class: str = "hammer") -> CompleteShape.Request:
+def request(P: np.ndarray, object_class: str = "hammer", iterations: int = 10) -> CompleteShape.Request:
     req = CompleteShape.Request()
     cloud_to_msg(req.partial, xyz_columns(P), "object")
     req.object_class = object_class
-    req.iterations = 10
+    req.iterations = iterations
     return req
 
 
@@ -47,6 +47,8 @@ def test_completion_service_and_bad_requests(perception, call):
     ]:
         res = call(CompleteShape, SERVICE, request(bad, cls))
         assert not res.success and words in res.message
+    res = call(CompleteShape, SERVICE, request(Pv, "hammer", iterations=10**6))
+    assert not res.success and "iterations" in res.message
     assert call(CompleteShape, SERVICE, request(Pv, "hammer")).success  # still alive and well
     assert perception.proc.poll() is None
 

@@ -31,6 +31,8 @@ from dmg_perception.pipeline import RobotView, process_frame
 from dmg_perception.segmentation import Segmenter
 from dmg_perception.self_filter import SelfFilter
 
+MAX_ITERATIONS = 1000  # a request asking for more would hold the completer for minutes
+
 
 def stamp_seconds(stamp) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
@@ -135,6 +137,8 @@ class PerceptionNode(Node):
             self.process(msg)
         except (PerceptionError, ValueError, KeyError) as e:
             self.get_logger().warn(f"depth frame skipped: {e}", throttle_duration_sec=2.0)
+        except Exception as e:  # never die of a frame
+            self.get_logger().error(f"depth frame failed: {e!r}", throttle_duration_sec=2.0)
 
     def process(self, msg: Image) -> None:
         if self.camera is None:
@@ -183,12 +187,19 @@ class PerceptionNode(Node):
             except (PerceptionError, ValueError, KeyError) as e:
                 self.get_logger().warn(f"completion failed: {e}")
                 continue
+            except Exception as e:  # the worker carries on with the next view
+                self.get_logger().error(f"completion failed: {e!r}")
+                continue
             if not self.stopping:
                 self.pub_po.publish(
                     cloud_to_msg(PointCloud2(), xyz_columns(c.Po, c.normals, c.f), frame, stamp)
                 )
 
     def complete(self, Pv: np.ndarray, object_class: str, beta: float, iterations: int):
+        if not 0 <= iterations <= MAX_ITERATIONS:
+            raise ValueError(
+                f"iterations must be 0 (the node's default) to {MAX_ITERATIONS}, not {iterations}"
+            )
         with self.completion_lock:
             return self.completer.complete(
                 Pv,
@@ -213,6 +224,10 @@ class PerceptionNode(Node):
             c = self.complete(Pv, request.object_class, request.beta, request.iterations)
         except (PerceptionError, ValueError, KeyError) as e:
             response.success, response.message = False, str(e)
+            return response
+        except Exception as e:  # never die of a request
+            self.get_logger().error(f"complete_shape failed: {e!r}")
+            response.success, response.message = False, f"internal error: {e!r}"
             return response
         frame = request.partial.header.frame_id or self.param("object_frame") or self.param("gripper_frame")
         cloud_to_msg(
