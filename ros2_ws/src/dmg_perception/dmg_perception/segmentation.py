@@ -38,7 +38,10 @@ class Segmenter:
     plane_clearance: float = 0.015  # a plane closer than this to the grasp centre is the object, not a table
     cluster_eps: float = 0.012  # m, DBSCAN neighbourhood
     cluster_min_points: int = 5
-    seed_radius: float = 0.04  # m, a cluster this close to the grasp centre is the object
+    # m, a cluster this close to the grasp centre is the object. The fingers and the gripper body
+    # hide a thin handle up to ~5 cm from the centre on the far side: with 4 cm that half of a held
+    # hammer or spoon was dropped (bench/bench_perception_held.py: hammer Po 7.0 mm -> 2.7 mm).
+    seed_radius: float = 0.06
     min_points: int = 10
 
     def segment(
