@@ -17,6 +17,11 @@ from tqdm import tqdm
 from dmg_perception.shapes import random_shape
 from dmg_perception.views import partial_view
 
+HELD_BY_A_HANDLE = (
+    "hammer",
+    "spoon",
+)  # families whose views may lose the middle of the handle to the gripper
+
 
 @dataclass
 class ShapeSet:
@@ -68,6 +73,7 @@ def make_set(
     max_angle_deg: float = 12.0,
     scale: tuple[float, float] = (0.9, 1.1),
     progress: bool = True,
+    gripper_gap: float = 0.0,
 ) -> ShapeSet:
     """Generate a set; distinct seeds give disjoint random instances (the held-out split)."""
     rng = np.random.default_rng(seed)
@@ -78,7 +84,8 @@ def make_set(
         surface, _ = shape.sample_surface(n_gt * 4, rng)
         for _ in range(views_per_shape):
             A = augmentation(rng, max_angle_deg, scale)
-            Pv = partial_view(shape, rng) @ A.T
+            gap = gripper_gap if c in HELD_BY_A_HANDLE else 0.0
+            Pv = partial_view(shape, rng, gripper_gap=gap) @ A.T
             F = resample(surface, n_gt, rng) @ A.T
             centre = Pv.mean(axis=0)
             partial.append(resample(Pv, n_in, rng) - centre)

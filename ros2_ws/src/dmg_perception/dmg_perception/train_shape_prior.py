@@ -51,6 +51,7 @@ class Settings:
     lr: float = 1e-3
     lr_final: float = 5e-5
     alpha_fine: float = 1.0
+    gripper_gap: float = 0.0  # share of training views with the middle of a held handle hidden (views.py)
     kl_weight: float = 0.01  # per nat, against Chamfer in mm (0.1 was worse: docs/BENCHMARKS.md)
     eval_every: int = 250
     threads: int = 2
@@ -127,7 +128,7 @@ def load_or_make(path: Path, s: Settings, shapes: int, views: int, seed: int) ->
     """A data set cached on disk under `path`, generated the first time."""
     if path.exists():
         return ShapeSet.load(path)
-    data = make_set(s.classes, shapes, views, seed, s.n_in, s.n_gt)
+    data = make_set(s.classes, shapes, views, seed, s.n_in, s.n_gt, gripper_gap=s.gripper_gap)
     path.parent.mkdir(parents=True, exist_ok=True)
     data.save(path)
     return data
@@ -140,7 +141,7 @@ def train(s: Settings, progress: bool = True, resume: bool = False) -> dict:
     out = Path(s.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    tag = f"{'-'.join(s.classes)}_{s.n_in}_{s.n_gt}"
+    tag = f"{'-'.join(s.classes)}_{s.n_in}_{s.n_gt}" + (f"_gap{s.gripper_gap:g}" if s.gripper_gap else "")
     train_set = load_or_make(
         out / f"train_{tag}_{s.train_shapes}x{s.train_views}_s{s.seed}.npz",
         s,

@@ -39,10 +39,13 @@ def partial_view(
     distance: tuple[float, float] = (0.6, 1.1),
     occlude: float = 0.5,
     min_points: int = 30,
+    gripper_gap: float = 0.0,
 ) -> np.ndarray:
     """The noisy points (shape frame) a depth camera sees of `shape` from a random viewpoint.
 
-    With probability `occlude` a finger-sized blob of the view is cut away, as the gripper hides it.
+    With probability `occlude` a finger-sized blob of the view is cut away, as the gripper hides it;
+    with probability `gripper_gap` also a 4 to 8 cm slab across the view's main axis, as the fingers
+    and the gripper body hide the middle of a held handle (no random numbers are drawn when 0).
     """
     camera = camera or Camera()
     mesh = shape.mesh()
@@ -63,6 +66,12 @@ def partial_view(
         if occlude > 0 and rng.random() < occlude and len(P) > 0:
             centre = P[rng.integers(len(P))]
             P = P[np.linalg.norm(P - centre, axis=1) > rng.uniform(0.01, 0.025)]
+        if gripper_gap > 0 and rng.random() < gripper_gap and len(P) > 0:
+            centred = P - P.mean(axis=0)
+            axis = np.linalg.eigh(centred.T @ centred)[1][:, -1]
+            s = centred @ axis
+            at, width = rng.uniform(np.percentile(s, 10), np.percentile(s, 90)), rng.uniform(0.04, 0.08)
+            P = P[np.abs(s - at) > width / 2]
         if len(P) >= min_points:
             return P
     raise CloudError(f"no view of {shape.family} with {min_points} points in 20 tries")
