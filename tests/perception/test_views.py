@@ -19,4 +19,3 @@ def test_gripper_gap_hides_a_slab_across_the_handle():
     assert _largest_gap_along_main_axis(whole) < 0.01
     assert _largest_gap_along_main_axis(held) > 0.035
     assert len(held) < len(whole)
-
