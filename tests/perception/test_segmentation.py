@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 import yumi_description as yd
-from dmg_perception.camera import Camera, depth_to_points
+from dmg_executor.sim import HeldObjectSim
+from dmg_perception.camera import depth_to_points
 from dmg_perception.exceptions import CloudError
 from dmg_perception.geometry import nn_distances
-from dmg_perception.scene import OBJECT, render_frame
+from dmg_perception.scene import OBJECT
 from dmg_perception.segmentation import Segmenter
 from dmg_perception.self_filter import SelfFilter
 from dmg_perception.shapes import make_hammer, pose, ycb_shape
@@ -45,21 +46,10 @@ def test_keeps_both_sides_of_a_thin_handle_behind_the_gripper():
     """A thin hammer handle is hidden by the fingers and the gripper body on one side of the grasp;
     the part beyond that gap is still the object (with a 4 cm seed radius it was dropped)."""
     hammer = make_hammer(0.30, 0.011, 0.122, 0.024, 0.026, round_head=True)
-    model, cm, _ = yd.load_models()
-    data = model.createData()
-    q = yd.configuration(model, right=yd.RIGHT_ARM_IN_VIEW, left=yd.NEUTRAL["left"], finger=0.011)
-    world_T_camera = yd.frame_pose(model, data, q, yd.CAMERA_FRAME)
-    world_T_tcp = yd.frame_pose(model, data, q, "gripper_r_tcp")
-    shapes = yd.link_shapes(model, cm, q, skip_links=yd.CAMERA_LINKS)
-    camera = Camera.from_yaml(yd.config_path("kinect"))
-    frame = render_frame(  # held in the middle: handle end at x = -0.15, head at x = +0.15
-        camera,
-        np.linalg.inv(world_T_camera),
-        shapes,
-        [(hammer.mesh(), world_T_tcp @ pose((0.0, 0.0, 0.0)))],
-        rng=np.random.default_rng(0),  # Kinect noise: edges lost around the fingers
-    )
-    f = SelfFilter(camera).apply(frame.depth, shapes, np.linalg.inv(world_T_camera))
-    P, _ = depth_to_points(f.depth, camera)
-    Pv = Segmenter().segment(P, world_T_camera, world_T_tcp).Pv
+    sim = HeldObjectSim(hammer, pose((0.0, 0.0, 0.0)))  # held in the middle: ends at x = -0.15 and +0.15
+    depth = sim.depth(np.random.default_rng(0))  # Kinect noise: edges lost around the fingers
+    shapes = yd.link_shapes(sim.model, sim.collision_model, sim.q, skip_links=yd.CAMERA_LINKS)
+    f = SelfFilter(sim.camera).apply(depth, shapes, np.linalg.inv(sim.world_T_camera))
+    P, _ = depth_to_points(f.depth, sim.camera)
+    Pv = Segmenter().segment(P, sim.world_T_camera, sim.world_T_tcp).Pv
     assert Pv[:, 0].max() > 0.12 and Pv[:, 0].min() < -0.12  # the head's side and the handle's end
