@@ -16,12 +16,11 @@ import argparse
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from dmg_perception.completion import ShapeCompleter
-from dmg_perception.geometry import chamfer_t, rodrigues
+from dmg_perception.geometry import chamfer_t, nn_distances, rodrigues
 from dmg_perception.shape_prior import grid_uv
 from dmg_perception.shapes import random_shape
 from dmg_perception.views import partial_view
@@ -29,7 +28,7 @@ from dmg_perception.views import partial_view
 
 def acc_comp(A: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     """Mean distance A -> truth and truth -> A."""
-    return float(cKDTree(truth).query(A)[0].mean()), float(cKDTree(A).query(truth)[0].mean())
+    return float(nn_distances(A, truth).mean()), float(nn_distances(truth, A).mean())
 
 
 def fit_to_truth(completer: ShapeCompleter, z0: np.ndarray, cls: str, truth_prior: np.ndarray, steps: int):

@@ -2,14 +2,14 @@
 
 import numpy as np
 
+from dmg_perception.geometry import pca_axes
 from dmg_perception.shapes import ycb_shape
 from dmg_perception.views import partial_view
 
 
 def _largest_gap_along_main_axis(P: np.ndarray) -> float:
-    centred = P - P.mean(axis=0)
-    s = np.sort(centred @ np.linalg.eigh(centred.T @ centred)[1][:, -1])
-    return float(np.diff(s).max())
+    c, axes = pca_axes(P)
+    return float(np.diff(np.sort((P - c) @ axes[0])).max())
 
 
 def test_gripper_gap_hides_a_slab_across_the_handle():

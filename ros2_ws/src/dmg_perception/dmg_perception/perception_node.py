@@ -103,6 +103,10 @@ class PerceptionNode(Node):
     def param(self, name: str):
         return self.get_parameter(name).value
 
+    def cloud_frame(self) -> str:
+        """frame_id of Pv and Po: object_frame, or else the gripper frame they are expressed in."""
+        return self.param("object_frame") or self.param("gripper_frame")
+
     def on_camera_info(self, msg: CameraInfo) -> None:
         try:
             camera = Camera.from_k(msg.width, msg.height, list(msg.k))
@@ -164,7 +168,7 @@ class PerceptionNode(Node):
         self.pub_mask.publish(fill_image(Image(), r.mask.astype(np.uint8) * 255, "mono8", cam_frame, stamp))
         if r.Pv is None:
             raise PerceptionError(r.message)
-        frame = self.param("object_frame") or self.param("gripper_frame")
+        frame = self.cloud_frame()
         self.pub_pv.publish(cloud_to_msg(PointCloud2(), xyz_columns(r.Pv), frame, stamp))
         now = stamp_seconds(stamp)
         period = self.param("completion_period")
@@ -229,7 +233,7 @@ class PerceptionNode(Node):
             self.get_logger().error(f"complete_shape failed: {e!r}")
             response.success, response.message = False, f"internal error: {e!r}"
             return response
-        frame = request.partial.header.frame_id or self.param("object_frame") or self.param("gripper_frame")
+        frame = request.partial.header.frame_id or self.cloud_frame()
         cloud_to_msg(
             response.completed, xyz_columns(c.Po, c.normals, c.f), frame, request.partial.header.stamp
         )
