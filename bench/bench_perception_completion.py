@@ -18,12 +18,10 @@ import time
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 
 from dmg_perception.completion import CompletionSettings, ShapeCompleter
 from dmg_perception.geometry import chamfer
-from dmg_perception.shapes import random_shape
-from dmg_perception.views import partial_view
+from dmg_perception.views import held_out_view
 
 ALL_VARIANTS = {  # key: (column title, overrides of the completion settings)
     "full": ("full (pose search + latent opt.)", dict()),
@@ -81,11 +79,7 @@ def main() -> None:
     sizes = {c: [] for c in classes}
     for c in classes:
         for _ in range(a.per_class):
-            shape = random_shape(c, rng)
-            truth, _ = shape.sample_surface(a.truth_points, rng)
-            R = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
-            Pv = partial_view(shape, rng) @ R.T
-            truth = truth @ R.T
+            shape, Pv, truth = held_out_view(c, rng, a.truth_points)
             dims = np.sort(shape.extent())[::-1]
             sizes[c].append(dims)
             partial_rows[c].append(chamfer(Pv, truth))

@@ -16,14 +16,12 @@ import argparse
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from dmg_perception.completion import ShapeCompleter
 from dmg_perception.geometry import chamfer_t, nn_distances, rodrigues
 from dmg_perception.shape_prior import grid_uv
-from dmg_perception.shapes import random_shape
-from dmg_perception.views import partial_view
+from dmg_perception.views import held_out_view
 
 
 def acc_comp(A: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
@@ -72,11 +70,7 @@ def main() -> None:
     rows = {c: [] for c in classes}
     jobs = [(c, i) for c in classes for i in range(a.per_class)]
     for c, _ in tqdm(jobs, desc="instances", mininterval=2):
-        shape = random_shape(c, rng)
-        truth, _ = shape.sample_surface(a.truth_points, rng)
-        R = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
-        Pv = partial_view(shape, rng) @ R.T
-        truth = truth @ R.T
+        shape, Pv, truth = held_out_view(c, rng, a.truth_points)
         out = completer.complete(Pv, c)
         T = np.linalg.inv(out.object_T_prior)  # object -> prior frame
         truth_prior = truth @ T[:3, :3].T + T[:3, 3]

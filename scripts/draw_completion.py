@@ -19,13 +19,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from dmg_perception.completion import ShapeCompleter
 from dmg_perception.geometry import chamfer
-from dmg_perception.shapes import random_shape
-from dmg_perception.views import partial_view
+from dmg_perception.views import held_out_view
 
 
 def scatter(ax, clouds, title: str) -> None:
@@ -52,11 +50,7 @@ def main() -> None:
     errors = {c: [] for c in classes}
     shown = {}
     for c, i in tqdm([(c, i) for c in classes for i in range(a.per_class)], desc="instances", mininterval=2):
-        shape = random_shape(c, rng)
-        truth, _ = shape.sample_surface(200000, rng)
-        R = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
-        Pv = partial_view(shape, rng) @ R.T
-        truth = truth @ R.T
+        shape, Pv, truth = held_out_view(c, rng, 200000)
         full, encoder = completer.complete(Pv, c), completer.complete(Pv, c, iterations=0)
         errors[c].append([chamfer(Pv, truth), chamfer(encoder.Po, truth), chamfer(full.Po, truth)])
         if i == 0:

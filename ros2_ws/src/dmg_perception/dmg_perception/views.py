@@ -7,7 +7,7 @@ import numpy as np
 from dmg_perception.camera import Camera, depth_to_points
 from dmg_perception.exceptions import CloudError
 from dmg_perception.render import kinect_noise, make_scene, render_depth
-from dmg_perception.shapes import Shape
+from dmg_perception.shapes import Shape, random_shape
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, roll: float = 0.0) -> np.ndarray:
@@ -75,3 +75,17 @@ def partial_view(
         if len(P) >= min_points:
             return P
     raise CloudError(f"no view of {shape.family} with {min_points} points in 20 tries")
+
+
+def held_out_view(
+    family: str, rng: np.random.Generator, truth_points: int = 200000
+) -> tuple[Shape, np.ndarray, np.ndarray]:
+    """The benchmarks' test case: a random member of `family`, one noisy partial view of it turned
+    into a random orientation, and `truth_points` samples of its true surface in that orientation."""
+    from scipy.spatial.transform import Rotation
+
+    shape = random_shape(family, rng)
+    truth, _ = shape.sample_surface(truth_points, rng)
+    R = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
+    Pv = partial_view(shape, rng) @ R.T
+    return shape, Pv, truth @ R.T
