@@ -50,7 +50,12 @@ class CompletionSettings:
     refine_pose: bool = False  # also optimise T (axis-angle, translation) in (1); off: T of (2) kept
     n_in: int = 512  # points of Pv given to the encoder (as in training)
     n_fit: int = 512  # points of Pv in the Chamfer term of (1)
-    search_grid: int = 3  # (u, v) grid per coarse point when scoring the poses of (2)
+    search_grid: int = (
+        2  # (u, v) grid per coarse point when scoring the poses of (2) (3: no better, 1.7x slower)
+    )
+    pose_top: int = 2  # best PCA candidates of (2) refined by the local rotation search (0: none)
+    pose_steps: tuple[float, ...] = (30.0, 20.0, 10.0, 5.0)  # its step angles (deg), coarse to fine
+    n_score: int = 512  # points of Pv in the energy that scores the poses of (2)
     fit_grid: int = 6  # ... while optimising (1): dense, so that decoded points need not crowd onto Pv
     dense_grid: int = 6  # (u, v) grid per coarse point for Pr: 256 * 36 = 9216 decoded points
     trim: float = 0.0  # share of the largest Pv distances left out of Diff (robustness to flying pixels)
@@ -128,6 +133,36 @@ class ShapeCompleter:
         _, fine = self.model.decode(z, onehot, uv)
         return one_way_chamfer_t(X, fine, trim) + beta * self.model.neg_log_prior(z)
 
+    def _score(self, P_in, P_fit, R, onehot, uv, beta, trim):
+        """Energy of (1) at z_init = enc(R Pv) for each rotation of R (K, 3, 3), and those z_init."""
+        oh = onehot.expand(len(R), -1)
+        z_init, _ = self.model.encode(P_in[None] @ R.transpose(1, 2), oh)
+        return self._energy(P_fit[None] @ R.transpose(1, 2), z_init, oh, uv, beta, trim), z_init
+
+    def _refine_rotation(self, P_in, P_fit, R0, scores, z_init, onehot, uv, beta, s):
+        """Equation (2) beyond the PCA axes: the PCA axes of a partial view of a box or a can are often
+        20 to 50 degrees off the object's own, so the best pose_top candidates are refined by a local
+        search (turns of +-step about each axis, the rotation through Rodrigues, coarse to fine),
+        keeping any turn whose z_init scores better. Returns the best rotation and its z_init."""
+        order = torch.argsort(scores)[: max(1, s.pose_top)]
+        R, best, z = R0[order], scores[order], z_init[order]
+        if s.pose_search and s.pose_top > 0:
+            for step in s.pose_steps:
+                omega = torch.eye(3).repeat(2, 1) * torch.tensor([1.0] * 3 + [-1.0] * 3)[:, None]
+                turns = torch.stack([rodrigues(w) for w in omega * np.radians(step)])
+                cand = (turns[None] @ R[:, None]).reshape(-1, 3, 3)  # (top * 6, 3, 3)
+                e, zc = self._score(P_in, P_fit, cand, onehot, uv, beta, s.trim)
+                e, zc = e.reshape(len(R), 6), zc.reshape(len(R), 6, -1)
+                j = e.argmin(dim=1)
+                better = e[torch.arange(len(R)), j] < best
+                R = torch.where(
+                    better[:, None, None], cand.reshape(len(R), 6, 3, 3)[torch.arange(len(R)), j], R
+                )
+                z = torch.where(better[:, None], zc[torch.arange(len(R)), j], z)
+                best = torch.minimum(best, e[torch.arange(len(R)), j])
+        k = int(best.argmin())
+        return R[k], z[k]
+
     def complete(
         self,
         Pv: np.ndarray,
@@ -152,13 +187,10 @@ class ShapeCompleter:
         R0 = torch.as_tensor(np.asarray(rotations), dtype=torch.float32)
         uv_search, uv_fit = grid_uv(s.search_grid), grid_uv(s.fit_grid)
         with torch.no_grad():  # equation (2): score every candidate at its own z_init
-            X = P_in[None] @ R0.transpose(1, 2)
-            oh = onehot.expand(len(R0), -1)
-            z_init, _ = self.model.encode(X, oh)
-            scores = self._energy(P_fit[None] @ R0.transpose(1, 2), z_init, oh, uv_search, beta, s.trim)
-        k = int(scores.argmin())
-        R_k = R0[k]
-        z = z_init[k : k + 1].clone().requires_grad_(True)
+            P_score = P_fit[: s.n_score]
+            scores, z_init = self._score(P_in, P_score, R0, onehot, uv_search, beta, s.trim)
+            R_k, z_k = self._refine_rotation(P_in, P_score, R0, scores, z_init, onehot, uv_search, beta, s)
+        z = z_k[None].clone().requires_grad_(True)
         omega = torch.zeros(3, requires_grad=True)
         t = torch.zeros(3, requires_grad=True)
         groups = [{"params": [z], "lr": s.lr_z}]
