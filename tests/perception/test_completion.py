@@ -54,6 +54,23 @@ def test_pose_search_finds_the_orientation(completer, held_out_hammer):
     assert chamfer(with_search.decoded, truth) < chamfer(without.decoded, truth)
 
 
+def test_local_rotation_search_corrects_the_pca_axes_of_a_box_view(completer):
+    """Equation (2) beyond the PCA axes: on this held-out box view (the benchmarks' third box of
+    seed 5000) the PCA candidates are far off the box's own axes; the local rotation search finds
+    a pose that scores better and completes the box far better (measured 4.55 mm with the PCA axes
+    alone, 1.94 mm refined)."""
+    from dmg_perception.views import held_out_view
+
+    rng = np.random.default_rng(5000)
+    for _ in range(3):
+        _, Pv, truth = held_out_view("box", rng, 200000)
+    pca_only = completer.complete(Pv, "box", pose_top=0)
+    refined = completer.complete(Pv, "box")
+    assert refined.energy_init < 0.8 * pca_only.energy_init
+    assert chamfer(refined.Po, truth) < 0.6 * chamfer(pca_only.Po, truth)
+    assert not np.allclose(refined.object_T_prior[:3, :3], pca_only.object_T_prior[:3, :3], atol=0.1)
+
+
 def test_completed_cloud_has_certainty_and_outward_normals(completer, held_out_hammer):
     Pv, _ = held_out_hammer
     c = completer.complete(Pv, "hammer")

@@ -55,6 +55,7 @@ class PerceptionNode(Node):
             "beta": d.beta,
             "iterations": d.iterations,
             "pose_search": d.pose_search,
+            "pose_top": d.pose_top,
             "lr_z": d.lr_z,
             "refine_pose": d.refine_pose,
             "weights": "",
@@ -211,6 +212,7 @@ class PerceptionNode(Node):
                 beta=beta if beta > 0 else self.param("beta"),
                 iterations=iterations if iterations > 0 else self.param("iterations"),
                 pose_search=self.param("pose_search"),
+                pose_top=self.param("pose_top"),
                 lr_z=self.param("lr_z"),
                 refine_pose=self.param("refine_pose"),
             )
