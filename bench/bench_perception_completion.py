@@ -1,7 +1,7 @@
 """Benchmark of shape completion on held-out family members seen as noisy partial views.
 
     nice .venv/bin/python bench/bench_perception_completion.py [--per-class 10] [--seed 5000]
-        [--weights FILE] [--variants full,encoder,nopose,nopose-encoder] [--beta B] [--iterations N] [--lr-z LR]
+        [--weights FILE] [--variants full,encoder,nopose,nopose-encoder,truepose] [--beta B] [--iterations N] [--lr-z LR]
 
 For each class, random instances from a seed the training never used, one rendered noisy partial
 view each (Kinect v2 model at 0.6 to 1.1 m, possibly a finger-sized hole), turned into a random
@@ -28,6 +28,8 @@ ALL_VARIANTS = {  # key: (column title, overrides of the completion settings)
     "encoder": ("encoder only (pose search, no latent opt.)", dict(iterations=0)),
     "nopose": ("no pose search (latent opt.)", dict(pose_search=False)),
     "nopose-encoder": ("no pose search, encoder only", dict(pose_search=False, iterations=0)),
+    # a diagnostic, not a method: Pv given in the shape's own orientation (what a perfect eq. (2) finds)
+    "truepose": ("true orientation given (latent opt.)", dict(pose_search=False)),
 }
 
 
@@ -38,7 +40,7 @@ def main() -> None:
     p.add_argument("--weights", help="shape prior weights (default: the shipped ones)")
     p.add_argument(
         "--variants",
-        default=",".join(ALL_VARIANTS),
+        default="full,encoder,nopose,nopose-encoder",
         help="comma-separated subset of: " + ", ".join(ALL_VARIANTS),
     )
     p.add_argument("--classes", help="comma-separated subset of the classes (default: all the prior knows)")
@@ -79,15 +81,20 @@ def main() -> None:
     sizes = {c: [] for c in classes}
     for c in classes:
         for _ in range(a.per_class):
-            shape, Pv, truth = held_out_view(c, rng, a.truth_points)
+            shape, Pv, truth, R = held_out_view(c, rng, a.truth_points, with_rotation=True)
             dims = np.sort(shape.extent())[::-1]
             sizes[c].append(dims)
             partial_rows[c].append(chamfer(Pv, truth))
             for v, kw in chosen.items():
                 t0 = time.perf_counter()
-                out = completer.complete(Pv, c, **kw)
-                times[v].append(time.perf_counter() - t0)
-                rows[v][c].append(chamfer(out.Po, truth))
+                if v.startswith("true orientation"):  # back into the shape's frame: x_shape = R^T x
+                    out = completer.complete(Pv @ R, c, **kw)
+                    times[v].append(time.perf_counter() - t0)
+                    rows[v][c].append(chamfer(out.Po, truth @ R))
+                else:
+                    out = completer.complete(Pv, c, **kw)
+                    times[v].append(time.perf_counter() - t0)
+                    rows[v][c].append(chamfer(out.Po, truth))
     dims = {c: np.mean(sizes[c], axis=0) for c in classes}
 
     def fmt(values: list[float], c: str) -> str:
@@ -110,6 +117,11 @@ def main() -> None:
     pv_rel = np.mean([np.mean(partial_rows[c]) / dims[c] for c in classes], axis=0)
     print("| mean over classes (relative) | | " + " / ".join(f"{100 * x:.2f}" for x in pv_rel) + " % | "
           + " | ".join(" / ".join(f"{100 * x:.2f}" for x in all_rel[v]) + " %" for v in chosen) + " |")  # fmt: skip
+    full, enc = ALL_VARIANTS["full"][0], ALL_VARIANTS["encoder"][0]
+    if full in chosen and enc in chosen:  # per instance, not on average
+        wins = {c: int(np.sum(np.array(rows[full][c]) < np.array(rows[enc][c]))) for c in classes}
+        print("\nfull better than encoder only, per instance: "
+              + ", ".join(f"{c} {wins[c]} of {a.per_class}" for c in classes))  # fmt: skip
     print(f"\nfirst completion in the process (warm-up, not counted below): {first_call:.3f} s")
     print("\n| variant | time per cloud, median (max) |\n|---|---|")
     for v in chosen:
