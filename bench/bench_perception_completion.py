@@ -19,7 +19,7 @@ import time
 import numpy as np
 import torch
 
-from dmg_perception.completion import CompletionSettings, ShapeCompleter
+from dmg_perception.completion import ShapeCompleter, settings_with
 from dmg_perception.geometry import chamfer
 from dmg_perception.views import held_out_view
 
@@ -60,13 +60,10 @@ def main() -> None:
     )
     a = p.parse_args()
     torch.set_num_threads(a.threads)
-    settings = CompletionSettings()
-    for item in a.set:
-        name, _, value = item.partition("=")
-        if name not in settings.__dict__:
-            p.error(f"unknown completion setting {name!r}; known: {', '.join(settings.__dict__)}")
-        kind = type(getattr(settings, name))
-        setattr(settings, name, value.lower() in ("1", "true", "yes") if kind is bool else kind(value))
+    try:
+        settings = settings_with(a.set)
+    except ValueError as e:
+        p.error(str(e))
     unknown = set(a.variants.split(",")) - set(ALL_VARIANTS)
     if unknown:
         p.error(f"unknown variants {sorted(unknown)}; known: {', '.join(ALL_VARIANTS)}")

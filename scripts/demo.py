@@ -47,6 +47,17 @@ from dmg_planner.planner_node import grasp_to_msg  # noqa: E402
 from dmg_planner.tasks import rotate_about_line  # noqa: E402
 
 
+def demo_task() -> tuple[Grasp, Grasp]:
+    """The demo's Gi and Gd: slide the grasp 3 cm along the handle and turn it by 20 degrees.
+
+    The object frame is the gripper frame at the initial grasp: fingers on its y axis, Q the identity.
+    """
+    width = 0.029
+    Gi = Grasp([0.0, -width / 2, 0.0], [0.0, width / 2, 0.0], [1.0, 0.0, 0.0, 0.0])
+    slid = Grasp(Gi.g1 + [-0.03, 0, 0], Gi.g2 + [-0.03, 0, 0], Gi.q_wxyz)
+    return Gi, rotate_about_line(slid, np.radians(20.0))
+
+
 def start(name: str, *args: str) -> subprocess.Popen:
     """Start a node or tool from its console script, logging to out/demo/<name>.log."""
     log = open(OUT / f"{name}.log", "wb")  # noqa: SIM115 (the child process owns it)
@@ -119,11 +130,7 @@ def main() -> int:
             f"[demo] perception published Po: {Po.width * Po.height} points after {time.perf_counter() - t0:.1f} s"
         )
 
-        # The object frame is the gripper frame at the initial grasp: fingers on its y axis, Q the identity.
-        width = 0.029
-        Gi = Grasp([0.0, -width / 2, 0.0], [0.0, width / 2, 0.0], [1.0, 0.0, 0.0, 0.0])
-        slid = Grasp(Gi.g1 + [-0.03, 0, 0], Gi.g2 + [-0.03, 0, 0], Gi.q_wxyz)
-        Gd = rotate_about_line(slid, np.radians(20.0))
+        Gi, Gd = demo_task()
         request = PlanInHand.Request(
             object_id="hammer", cloud=Po, criterion=PlanInHand.Request.CRITERION_CERTAINTY
         )

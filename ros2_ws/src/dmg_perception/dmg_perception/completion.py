@@ -64,6 +64,23 @@ class CompletionSettings:
     seed: int = 0
 
 
+def settings_with(items: list[str], base: CompletionSettings | None = None) -> CompletionSettings:
+    """Completion settings with NAME=VALUE overrides (the benchmarks' --set), ValueError on unknown names."""
+    s = CompletionSettings(**(base or CompletionSettings()).__dict__)
+    for item in items:
+        name, _, value = item.partition("=")
+        if name not in s.__dict__:
+            raise ValueError(f"unknown completion setting {name!r}; known: {', '.join(s.__dict__)}")
+        kind = type(getattr(s, name))
+        if kind is bool:
+            setattr(s, name, value.lower() in ("1", "true", "yes"))
+        elif kind is tuple:
+            setattr(s, name, tuple(float(v) for v in value.split(",")))
+        else:
+            setattr(s, name, kind(value))
+    return s
+
+
 @dataclass
 class Completion:
     """Po = Pv + Pr in the object frame with normals and certainty f, and how it was found."""

@@ -1,0 +1,115 @@
+"""Perception to plan on every frame of a bag: how often does the demo's task plan on the completed cloud?
+
+    dmg-record-sim --out out/bags/hammer_40 --frames 40 --seed 7      # once: 40 frames of the demo's scene
+    nice .venv/bin/python bench/bench_bag_plans.py --bag out/bags/hammer_40 [--set iterations=40 ...]
+
+For each depth image of the bag (with the nearest joint state and the latest camera_info), what
+perception_node does (self-filter, segmentation into the gripper frame, completion with the given
+settings, by default the node's), then what planner_node does with the completed cloud for the
+demo's task (scripts/demo.py: slide the grasp 3 cm along the handle and turn it by 20 degrees, the
+partial-shape parameters of Sec. V-B, most certain path), on a fresh graph per frame. Reported:
+frames that planned, why the others did not, the distance of the initial grasp's contacts to the
+cloud, the completion and planning times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from dmg_executor.bag import read_bag
+from dmg_perception.camera import Camera
+from dmg_perception.cloud_msg import image_to_depth
+from dmg_perception.completion import ShapeCompleter, settings_with
+from dmg_perception.pipeline import RobotView, process_frame
+from dmg_perception.segmentation import Segmenter
+from dmg_perception.self_filter import SelfFilter
+from dmg_planner.cloud import ObjectCloud
+from dmg_planner.exceptions import PlannerError
+from dmg_planner.params import DMGParams
+from dmg_planner.planner import new_dmg, plan
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
+from demo import PARTIAL, demo_task  # noqa: E402  (the demo's task, defined once)
+
+
+def frames(bag: Path):
+    """(depth Image, nearest JointState, latest CameraInfo) for every depth image of the bag."""
+    joints, infos, images = [], [], []
+    for r in read_bag(bag):
+        (
+            joints if r.topic.endswith("joint_states") else infos if "camera_info" in r.topic else images
+        ).append(r)
+    for im in images:
+        info = max((i for i in infos if i.t_ns <= im.t_ns), key=lambda i: i.t_ns, default=None)
+        js = min(joints, key=lambda j: abs(j.t_ns - im.t_ns), default=None)
+        if info is not None and js is not None:
+            yield im.message(), js.message(), info.message()
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--bag", default=str(ROOT / "bags" / "hammer_right_grasp"))
+    p.add_argument("--object-class", default="hammer")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a completion setting")
+    p.add_argument("--threads", type=int, default=2)
+    a = p.parse_args()
+    torch.set_num_threads(a.threads)
+    completer = ShapeCompleter(settings=settings_with(a.set))
+    completer.warm_up()
+    robot, segmenter, self_filter = RobotView(skip_links=("table",)), Segmenter(), None
+    base = DMGParams()
+    params = base.replace(**PARTIAL)
+    Gi, Gd = demo_task()
+    outcomes, gaps, t_complete, t_plan = Counter(), [], [], []
+    for image, js, info in tqdm(list(frames(Path(a.bag))), desc="frames", mininterval=2):
+        camera = Camera.from_k(info.width, info.height, list(info.k))
+        if self_filter is None or self_filter.camera != camera:
+            self_filter = SelfFilter(camera, 0.05, 0.006, 0.01)  # perception_node's defaults
+        raw, encoding = image_to_depth(image)
+        world_T_camera, world_T_gripper, shapes = robot.poses(robot.configuration(js.name, js.position))
+        r = process_frame(
+            raw, encoding, camera, world_T_camera, world_T_gripper, shapes, self_filter, segmenter
+        )
+        if r.Pv is None:
+            outcomes[f"no Pv: {r.message}"] += 1
+            continue
+        c = completer.complete(r.Pv, a.object_class)
+        t_complete.append(c.seconds)
+        cloud = ObjectCloud(c.Po, c.normals, c.f)
+        gaps.append(float(cloud.nearest(np.array([Gi.g1, Gi.g2]))[0].max()))
+        t0 = time.perf_counter()
+        try:  # as planner_node does: the gripper fitted with the node's parameters, the request's for the rest
+            dmg = new_dmg(cloud, base)
+            dmg.params = dataclasses.replace(
+                params, contact_tol=base.contact_tol, palm_margin=base.palm_margin
+            )
+            res = plan(dmg, Gi, Gd, "certainty")
+            outcomes["planned" if res.success else f"no plan: {res.message}"] += 1
+        except PlannerError as e:
+            outcomes[f"refused: {e}"] += 1
+        t_plan.append(time.perf_counter() - t0)
+    n = sum(outcomes.values())
+    print(f"bag {a.bag}, {n} frames, completion {completer.settings}")
+    print(f"\nplanned on {outcomes['planned']} of {n} frames")
+    for why, k in outcomes.most_common():
+        if why != "planned":
+            print(f"  {k} x {why}")
+    if gaps:
+        print(
+            f"initial grasp contacts to the cloud: median {1000 * np.median(gaps):.1f} mm, max {1000 * max(gaps):.1f} mm"
+        )
+        print(f"completion {np.median(t_complete):.2f} s median, planning {np.median(t_plan):.2f} s median")
+
+
+if __name__ == "__main__":
+    main()
