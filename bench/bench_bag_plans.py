@@ -7,9 +7,11 @@ For each depth image of the bag (with the nearest joint state and the latest cam
 perception_node does (self-filter, segmentation into the gripper frame, completion with the given
 settings, by default the node's), then what planner_node does with the completed cloud for the
 demo's task (scripts/demo.py: slide the grasp 3 cm along the handle and turn it by 20 degrees, the
-partial-shape parameters of Sec. V-B, most certain path), on a fresh graph per frame. Reported:
+partial-shape parameters of Sec. V-B unless --param overrides them, most certain path), on a fresh
+graph per frame. Reported:
 frames that planned, why the others did not, the distance of the initial grasp's contacts to the
-cloud, the completion and planning times.
+cloud, whether each plan is valid when replayed kinematically on the true shape (fingertips on the
+object, opening in range, gripper free), the completion and planning times.
 """
 
 from __future__ import annotations
@@ -32,10 +34,13 @@ from dmg_perception.completion import ShapeCompleter, settings_with
 from dmg_perception.pipeline import RobotView, process_frame
 from dmg_perception.segmentation import Segmenter
 from dmg_perception.self_filter import SelfFilter
+from dmg_perception.shapes import pose, ycb_shape
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
+from dmg_planner.gripper import GripperModel
 from dmg_planner.params import DMGParams
 from dmg_planner.planner import new_dmg, plan
+from dmg_planner.replay import replay
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -60,7 +65,20 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bag", default=str(ROOT / "bags" / "hammer_right_grasp"))
     p.add_argument("--object-class", default="hammer")
+    p.add_argument(
+        "--truth",
+        default="hammer",
+        help="YCB stand-in the bag shows, to replay the plans against its true surface ('' for none)",
+    )
+    p.add_argument("--grasp-x", type=float, default=-0.05, help="as given to dmg-record-sim")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a completion setting")
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a planner parameter over the demo's",
+    )
     p.add_argument("--threads", type=int, default=2)
     a = p.parse_args()
     torch.set_num_threads(a.threads)
@@ -68,8 +86,14 @@ def main() -> None:
     completer.warm_up()
     robot, segmenter, self_filter = RobotView(skip_links=("table",)), Segmenter(), None
     base = DMGParams()
-    params = base.replace(**PARTIAL)
+    overrides = {k: float(v) for k, _, v in (item.partition("=") for item in a.param)}
+    params = base.replace(**{**PARTIAL, **overrides})
     Gi, Gd = demo_task()
+    true_cloud, valid, problems = None, 0, Counter()
+    if a.truth:  # the true surface in the gripper frame, where Po is
+        T = pose((-a.grasp_x, 0.0, 0.0))
+        P, N = ycb_shape(a.truth).sample_surface(20000, rng=0)
+        true_cloud = ObjectCloud(P @ T[:3, :3].T + T[:3, 3], N @ T[:3, :3].T)
     outcomes, gaps, t_complete, t_plan = Counter(), [], [], []
     for image, js, info in tqdm(list(frames(Path(a.bag))), desc="frames", mininterval=2):
         camera = Camera.from_k(info.width, info.height, list(info.k))
@@ -95,12 +119,20 @@ def main() -> None:
             )
             res = plan(dmg, Gi, Gd, "certainty")
             outcomes["planned" if res.success else f"no plan: {res.message}"] += 1
+            if res.success and true_cloud is not None:
+                rr = replay(true_cloud, GripperModel.from_config(), Gi, Gd, res.motions)
+                valid += rr.valid
+                problems.update(q.split(": ", 1)[1].split(" is ")[0] for q in rr.problems[:1])
         except PlannerError as e:
             outcomes[f"refused: {e}"] += 1
         t_plan.append(time.perf_counter() - t0)
     n = sum(outcomes.values())
-    print(f"bag {a.bag}, {n} frames, completion {completer.settings}")
+    print(f"bag {a.bag}, {n} frames, completion {completer.settings}, planner {params}")
     print(f"\nplanned on {outcomes['planned']} of {n} frames")
+    if true_cloud is not None:
+        print(f"plans valid when replayed on the true {a.truth}: {valid} of {outcomes['planned']}")
+        for why, k in problems.most_common():
+            print(f"  {k} x first problem: {why}")
     for why, k in outcomes.most_common():
         if why != "planned":
             print(f"  {k} x {why}")

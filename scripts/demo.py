@@ -25,12 +25,9 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "demo"
 BIN = Path(sys.executable).parent
 BAG = ROOT / "bags" / "hammer_right_grasp"
-# Perception: complete every frame, with 40 Adam steps of equation (1) refining the pose too (the
-# settings the demo's task was chosen on; the node's defaults trade them for speed, see docs/PERCEPTION.md).
-PERCEPTION = [
-    "-p", "object_class:=hammer", "-p", "completion_period:=0.0001",
-    "-p", "iterations:=40", "-p", "lr_z:=0.01", "-p", "refine_pose:=true",
-]  # fmt: skip
+# Perception: complete every frame, with the node's completion defaults (bench/bench_bag_plans.py
+# measures how often the demo's task plans on them: docs/BENCHMARKS.md).
+PERCEPTION = ["-p", "object_class:=hammer", "-p", "completion_period:=0.0001"]
 # The planner parameters of the paper's partial-shape experiments (Sec. V-B).
 PARTIAL = {"le": 0.010, "be": 8.0, "zeta": 0.003, "xi_uncertain": 0.5, "max_it": 300.0}
 
