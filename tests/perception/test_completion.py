@@ -98,3 +98,13 @@ def test_bad_input(completer, held_out_hammer):
     noisy = Pv.copy()
     noisy[::10] = np.nan  # NaN points are dropped, the rest completed
     assert completer.complete(noisy, "hammer", iterations=5).n_visible == np.isfinite(noisy).all(axis=1).sum()
+
+
+def test_settings_with_overrides_by_name():
+    from dmg_perception.completion import CompletionSettings, settings_with
+
+    s = settings_with(["iterations=5", "pose_steps=10,5", "refine_pose=true", "lr_z=0.02"])
+    assert (s.iterations, s.pose_steps, s.refine_pose, s.lr_z) == (5, (10.0, 5.0), True, 0.02)
+    assert CompletionSettings().iterations != 5  # the defaults are not touched
+    with pytest.raises(ValueError, match="unknown completion setting 'iteration'"):
+        settings_with(["iteration=5"])
