@@ -163,20 +163,20 @@ class ShapeCompleter:
         keeping any turn whose z_init scores better. Returns the best rotation and its z_init."""
         order = torch.argsort(scores)[: max(1, s.pose_top)]
         R, best, z = R0[order], scores[order], z_init[order]
-        if s.pose_search and s.pose_top > 0:
-            for step in s.pose_steps:
-                omega = torch.eye(3).repeat(2, 1) * torch.tensor([1.0] * 3 + [-1.0] * 3)[:, None]
-                turns = torch.stack([rodrigues(w) for w in omega * np.radians(step)])
-                cand = (turns[None] @ R[:, None]).reshape(-1, 3, 3)  # (top * 6, 3, 3)
-                e, zc = self._score(P_in, P_fit, cand, onehot, uv, beta, s.trim)
-                e, zc = e.reshape(len(R), 6), zc.reshape(len(R), 6, -1)
-                j = e.argmin(dim=1)
-                better = e[torch.arange(len(R)), j] < best
-                R = torch.where(
-                    better[:, None, None], cand.reshape(len(R), 6, 3, 3)[torch.arange(len(R)), j], R
-                )
-                z = torch.where(better[:, None], zc[torch.arange(len(R)), j], z)
-                best = torch.minimum(best, e[torch.arange(len(R)), j])
+        if not (s.pose_search and s.pose_top > 0):
+            return R[0], z[0]
+        rows = torch.arange(len(R))
+        axes = torch.cat([torch.eye(3), -torch.eye(3)])  # turn about +x, +y, +z, -x, -y, -z
+        for step in s.pose_steps:
+            turns = torch.stack([rodrigues(w) for w in axes * np.radians(step)])
+            cand = turns[None] @ R[:, None]  # (top, 6, 3, 3): each candidate turned six ways
+            e, zc = self._score(P_in, P_fit, cand.reshape(-1, 3, 3), onehot, uv, beta, s.trim)
+            e, zc = e.reshape(len(R), 6), zc.reshape(len(R), 6, -1)
+            j = e.argmin(dim=1)
+            better = e[rows, j] < best
+            R = torch.where(better[:, None, None], cand[rows, j], R)
+            z = torch.where(better[:, None], zc[rows, j], z)
+            best = torch.where(better, e[rows, j], best)
         k = int(best.argmin())
         return R[k], z[k]
 
