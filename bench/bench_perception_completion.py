@@ -1,7 +1,8 @@
 """Benchmark of shape completion on held-out family members seen as noisy partial views.
 
     nice .venv/bin/python bench/bench_perception_completion.py [--per-class 10] [--seed 5000]
-        [--weights FILE] [--variants full,encoder,nopose,nopose-encoder,truepose] [--beta B] [--iterations N] [--lr-z LR]
+        [--weights FILE] [--variants full,encoder,nopose,nopose-encoder,truepose] [--classes hammer,...]
+        [--set NAME=VALUE ...]   (a completion setting, e.g. --set iterations=20 --set lr_z=0.02)
 
 For each class, random instances from a seed the training never used, one rendered noisy partial
 view each (Kinect v2 model at 0.6 to 1.1 m, possibly a finger-sized hole), turned into a random
@@ -83,15 +84,12 @@ def main() -> None:
             sizes[c].append(dims)
             partial_rows[c].append(chamfer(Pv, truth))
             for v, kw in chosen.items():
+                # truepose: back into the shape's own frame, x_shape = R^T x
+                P, T = (Pv @ R, truth @ R) if v == ALL_VARIANTS["truepose"][0] else (Pv, truth)
                 t0 = time.perf_counter()
-                if v.startswith("true orientation"):  # back into the shape's frame: x_shape = R^T x
-                    out = completer.complete(Pv @ R, c, **kw)
-                    times[v].append(time.perf_counter() - t0)
-                    rows[v][c].append(chamfer(out.Po, truth @ R))
-                else:
-                    out = completer.complete(Pv, c, **kw)
-                    times[v].append(time.perf_counter() - t0)
-                    rows[v][c].append(chamfer(out.Po, truth))
+                out = completer.complete(P, c, **kw)
+                times[v].append(time.perf_counter() - t0)
+                rows[v][c].append(chamfer(out.Po, T))
     dims = {c: np.mean(sizes[c], axis=0) for c in classes}
 
     def fmt(values: list[float], c: str) -> str:
