@@ -98,7 +98,7 @@ def main() -> None:
     for image, js, info in tqdm(list(frames(Path(a.bag))), desc="frames", mininterval=2):
         camera = Camera.from_k(info.width, info.height, list(info.k))
         if self_filter is None or self_filter.camera != camera:
-            self_filter = SelfFilter(camera, 0.05, 0.006, 0.01)  # perception_node's defaults
+            self_filter = SelfFilter(camera)  # its defaults are perception_node's
         raw, encoding = image_to_depth(image)
         world_T_camera, world_T_gripper, shapes = robot.poses(robot.configuration(js.name, js.position))
         r = process_frame(

@@ -43,7 +43,7 @@ def main() -> None:
     completer = ShapeCompleter(weights=a.weights)
     completer.warm_up()
     segmenter = Segmenter() if a.seed_radius is None else Segmenter(seed_radius=a.seed_radius)
-    self_filter = SelfFilter(Camera.from_yaml(yd.config_path("kinect")), 0.05, 0.006, 0.01)
+    self_filter = SelfFilter(Camera.from_yaml(yd.config_path("kinect")))
     rng = np.random.default_rng(a.seed)
     classes = a.classes.split(",")
     rows = {c: [] for c in classes}
