@@ -79,7 +79,7 @@ def main() -> None:
     sizes = {c: [] for c in classes}
     for c in classes:
         for _ in range(a.per_class):
-            shape, Pv, truth, R = held_out_view(c, rng, a.truth_points, with_rotation=True)
+            shape, Pv, truth, R = held_out_view(c, rng, a.truth_points)
             dims = np.sort(shape.extent())[::-1]
             sizes[c].append(dims)
             partial_rows[c].append(chamfer(Pv, truth))

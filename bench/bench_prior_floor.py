@@ -70,7 +70,7 @@ def main() -> None:
     rows = {c: [] for c in classes}
     jobs = [(c, i) for c in classes for i in range(a.per_class)]
     for c, _ in tqdm(jobs, desc="instances", mininterval=2):
-        shape, Pv, truth = held_out_view(c, rng, a.truth_points)
+        shape, Pv, truth, _ = held_out_view(c, rng, a.truth_points)
         out = completer.complete(Pv, c)
         T = np.linalg.inv(out.object_T_prior)  # object -> prior frame
         truth_prior = truth @ T[:3, :3].T + T[:3, 3]

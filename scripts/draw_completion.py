@@ -50,7 +50,7 @@ def main() -> None:
     errors = {c: [] for c in classes}
     shown = {}
     for c, i in tqdm([(c, i) for c in classes for i in range(a.per_class)], desc="instances", mininterval=2):
-        shape, Pv, truth = held_out_view(c, rng, 200000)
+        shape, Pv, truth, _ = held_out_view(c, rng, 200000)
         full, encoder = completer.complete(Pv, c), completer.complete(Pv, c, iterations=0)
         errors[c].append([chamfer(Pv, truth), chamfer(encoder.Po, truth), chamfer(full.Po, truth)])
         if i == 0:

@@ -63,7 +63,7 @@ def test_local_rotation_search_corrects_the_pca_axes_of_a_box_view(completer):
 
     rng = np.random.default_rng(5000)
     for _ in range(3):
-        _, Pv, truth = held_out_view("box", rng, 200000)
+        _, Pv, truth, _ = held_out_view("box", rng, 200000)
     pca_only = completer.complete(Pv, "box", pose_top=0)
     refined = completer.complete(Pv, "box")
     assert refined.energy_init < 0.8 * pca_only.energy_init

@@ -78,15 +78,15 @@ def partial_view(
 
 
 def held_out_view(
-    family: str, rng: np.random.Generator, truth_points: int = 200000, with_rotation: bool = False
-):
+    family: str, rng: np.random.Generator, truth_points: int = 200000
+) -> tuple[Shape, np.ndarray, np.ndarray, np.ndarray]:
     """The benchmarks' test case: a random member of `family`, one noisy partial view of it turned
-    into a random orientation, and `truth_points` samples of its true surface in that orientation
-    (shape, Pv, truth); with_rotation: also that rotation R (shape frame to Pv's frame)."""
+    into a random orientation, `truth_points` samples of its true surface in that orientation, and
+    that rotation R (shape frame to Pv's frame): (shape, Pv, truth, R)."""
     from scipy.spatial.transform import Rotation
 
     shape = random_shape(family, rng)
     truth, _ = shape.sample_surface(truth_points, rng)
     R = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
     Pv = partial_view(shape, rng) @ R.T
-    return (shape, Pv, truth @ R.T, R) if with_rotation else (shape, Pv, truth @ R.T)
+    return shape, Pv, truth @ R.T, R
