@@ -28,6 +28,7 @@ import torch
 from tqdm import tqdm
 
 from dmg_executor.bag import read_bag
+from dmg_executor.exceptions import BagError
 from dmg_perception.camera import Camera
 from dmg_perception.cloud_msg import image_to_depth
 from dmg_perception.completion import ShapeCompleter, settings_with
@@ -82,20 +83,25 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=2)
     a = p.parse_args()
     torch.set_num_threads(a.threads)
-    completer = ShapeCompleter(settings=settings_with(a.set))
+    base = DMGParams()
+    try:
+        settings = settings_with(a.set)
+        overrides = {k: float(v) for k, _, v in (item.partition("=") for item in a.param)}
+        params = base.replace(**{**PARTIAL, **overrides})
+        recorded = list(frames(Path(a.bag)))
+    except (ValueError, PlannerError, BagError) as e:
+        p.error(str(e))
+    completer = ShapeCompleter(settings=settings)
     completer.warm_up()
     robot, segmenter, self_filter = RobotView(skip_links=("table",)), Segmenter(), None
-    base = DMGParams()
-    overrides = {k: float(v) for k, _, v in (item.partition("=") for item in a.param)}
-    params = base.replace(**{**PARTIAL, **overrides})
     Gi, Gd = demo_task()
     true_cloud, valid, problems = None, 0, Counter()
     if a.truth:  # the true surface in the gripper frame, where Po is
         T = pose((-a.grasp_x, 0.0, 0.0))
         P, N = ycb_shape(a.truth).sample_surface(20000, rng=0)
         true_cloud = ObjectCloud(P @ T[:3, :3].T + T[:3, 3], N @ T[:3, :3].T)
-    outcomes, gaps, t_complete, t_plan = Counter(), [], [], []
-    for image, js, info in tqdm(list(frames(Path(a.bag))), desc="frames", mininterval=2):
+    outcomes, gaps, noise, graphs, t_complete, t_plan = Counter(), [], [], [], [], []
+    for image, js, info in tqdm(recorded, desc="frames", mininterval=2):
         camera = Camera.from_k(info.width, info.height, list(info.k))
         if self_filter is None or self_filter.camera != camera:
             self_filter = SelfFilter(camera)  # its defaults are perception_node's
@@ -111,6 +117,7 @@ def main() -> None:
         t_complete.append(c.seconds)
         cloud = ObjectCloud(c.Po, c.normals, c.f)
         gaps.append(float(cloud.nearest(np.array([Gi.g1, Gi.g2]))[0].max()))
+        noise.append(cloud.noise)
         t0 = time.perf_counter()
         try:  # as planner_node does: the gripper fitted with the node's parameters, the request's for the rest
             dmg = new_dmg(cloud, base)
@@ -118,6 +125,7 @@ def main() -> None:
                 params, contact_tol=base.contact_tol, palm_margin=base.palm_margin
             )
             res = plan(dmg, Gi, Gd, "certainty")
+            graphs.append((res.success, res.stats["nodes"], res.stats["components"]))
             outcomes["planned" if res.success else f"no plan: {res.message}"] += 1
             if res.success and true_cloud is not None:
                 rr = replay(true_cloud, GripperModel.from_config(), Gi, Gd, res.motions)
@@ -140,7 +148,17 @@ def main() -> None:
         print(
             f"initial grasp contacts to the cloud: median {1000 * np.median(gaps):.1f} mm, max {1000 * max(gaps):.1f} mm"
         )
+        print(
+            f"surface noise of the completed cloud (ObjectCloud.noise): median {1000 * np.median(noise):.2f} mm"
+        )
         print(f"completion {np.median(t_complete):.2f} s median, planning {np.median(t_plan):.2f} s median")
+    for label, ok in (("planned", True), ("no plan", False)):
+        g = np.array([(n_, c_) for s_, n_, c_ in graphs if s_ == ok], float).reshape(-1, 2)
+        if len(g):
+            print(
+                f"graphs where {label}: nodes median {np.median(g[:, 0]):.0f}, "
+                f"components per node median {np.median(g[:, 1] / g[:, 0]):.2f}"
+            )
 
 
 if __name__ == "__main__":
