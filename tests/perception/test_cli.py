@@ -38,8 +38,8 @@ def test_completes_to_ply_and_png(spoon_view, tmp_path, capsys):
     )
     data = read_ply(out)
     assert data.shape[1] == len(PLY_FIELDS)
-    n_visible = len(np.load(spoon_view))
-    assert np.all(data[:n_visible, 6] == np.float32(0.9)) and np.all(data[n_visible:, 6] == np.float32(0.5))
+    n_visible = int(np.sum(data[:, 6] == np.float32(0.9)))  # Pv resampled first, then Pr
+    assert n_visible >= len(np.load(spoon_view)) and np.all(data[n_visible:, 6] == np.float32(0.5))
     assert np.allclose(np.linalg.norm(data[:, 3:6], axis=1), 1, atol=1e-4)
     assert png.stat().st_size > 10000
     assert "reconstructed" in capsys.readouterr().out

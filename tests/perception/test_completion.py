@@ -74,7 +74,8 @@ def test_local_rotation_search_corrects_the_pca_axes_of_a_box_view(completer):
 def test_completed_cloud_has_certainty_and_outward_normals(completer, held_out_hammer):
     Pv, _ = held_out_hammer
     c = completer.complete(Pv, "hammer")
-    assert np.array_equal(c.Pv, Pv)
+    assert c.n_measured == len(Pv) and c.n_visible > c.n_measured  # Pv row for row, then points between
+    assert np.array_equal(completer.complete(Pv, "hammer", mls_k=0).Pv, Pv)  # as measured
     spacing = cKDTree(c.Pr).query(c.Pr, k=2)[0][:, 1]
     assert len(c.Pr) > 2000 and np.median(spacing) < 0.003  # dense enough for the planner
     assert np.all(c.f[: c.n_visible] == F_VISIBLE) and np.all(c.f[c.n_visible :] == F_RECONSTRUCTED)
@@ -97,7 +98,9 @@ def test_bad_input(completer, held_out_hammer):
         completer.complete(Pv, "teapot")
     noisy = Pv.copy()
     noisy[::10] = np.nan  # NaN points are dropped, the rest completed
-    assert completer.complete(noisy, "hammer", iterations=5).n_visible == np.isfinite(noisy).all(axis=1).sum()
+    assert (
+        completer.complete(noisy, "hammer", iterations=5).n_measured == np.isfinite(noisy).all(axis=1).sum()
+    )
 
 
 def test_settings_with_overrides_by_name():

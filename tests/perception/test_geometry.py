@@ -11,6 +11,8 @@ from dmg_perception.geometry import (
     chamfer,
     chamfer_t,
     check_cloud,
+    mls_resample,
+    nn_distances,
     outward_normals,
     pca_axes,
     rodrigues,
@@ -61,3 +63,27 @@ def test_outward_normals_point_out_of_the_solid(name):
     agree = np.einsum("ij,ij->i", n, n_true) > 0
     assert agree.mean() > 0.9
     assert np.allclose(np.linalg.norm(n, axis=1), 1)
+
+
+def test_mls_resample_denoises_a_curved_scan_and_fills_between_its_points():
+    """A noisy grid scan (2.5 mm pixels, 1.2 mm depth noise) of a 15 mm radius handle: the moved
+    points and the added ones lie closer to the true cylinder than the scan, and fill its gaps."""
+    rng = np.random.default_rng(0)
+    x, a = np.meshgrid(np.arange(-0.05, 0.05, 0.0025), np.arange(-1.2, 1.2, 0.0025 / 0.015))
+    surface = np.c_[x.ravel(), 0.015 * np.sin(a.ravel()), 0.015 * np.cos(a.ravel())]
+    P = surface + np.c_[np.zeros(len(surface)), np.zeros(len(surface)), rng.normal(0, 0.0012, len(surface))]
+
+    def off_surface(Q):
+        return np.abs(np.hypot(Q[:, 1], Q[:, 2]) - 0.015)
+
+    moved, added = mls_resample(P, k=24, upsample=0.5)
+    assert moved.shape == P.shape and added.shape == (4 * len(P), 3)
+    inner = np.abs(P[:, 0]) < 0.04  # away from the scan's borders
+    assert off_surface(moved)[inner].mean() < 0.6 * off_surface(P)[inner].mean()
+    assert off_surface(added).mean() < 0.8 * off_surface(P).mean()
+    dense = np.concatenate([moved, added])
+    gaps = nn_distances(surface, dense).mean()
+    assert gaps < 0.8 * nn_distances(surface, P).mean()
+    few = P[:8]  # too few for a quadric: returned as they are, nothing added
+    same, none = mls_resample(few)
+    assert np.array_equal(same, few) and len(none) == 0

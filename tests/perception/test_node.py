@@ -37,7 +37,7 @@ def test_completion_service_and_bad_requests(perception, call):
     assert res.success, res.message
     cols = msg_to_columns(res.completed)
     assert tuple(f.name for f in res.completed.fields) == PO_FIELDS
-    assert res.visible_points == len(Pv) and res.reconstructed_points > len(Pv)
+    assert res.visible_points > len(Pv) and res.reconstructed_points > len(Pv)
     assert len(cols["x"]) == res.visible_points + res.reconstructed_points
     assert set(np.round(cols["certainty"], 3)) == {0.9, 0.5}
     for bad, cls, words in [

@@ -9,6 +9,9 @@ rotations among them), optionally refined (refine_pose) by an axis-angle vector 
 translation; each candidate is scored by the energy of (1) at its own z_init (the expansion at
 z_init as the surrogate of the inner maximisation), and the best is kept. Pr is decoded densely
 from z* and brought back into the object frame; Po = Pv + Pr with certainty f and outward normals.
+Beyond the paper, Pv in Po is resampled by moving least squares (mls_k): each visible point moved
+onto a local quadric fit, and points added between the sensor's pixels, so that the visible side is
+less noisy and as dense as the reconstructed one.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from dmg_perception.exceptions import WeightsError
 from dmg_perception.geometry import (
     axis_rotations,
     check_cloud,
+    mls_resample,
     one_way_chamfer_t,
     outward_normals,
     pca_axes,
@@ -60,6 +64,8 @@ class CompletionSettings:
     dense_grid: int = 6  # (u, v) grid per coarse point for Pr: 256 * 36 = 9216 decoded points
     trim: float = 0.0  # share of the largest Pv distances left out of Diff (robustness to flying pixels)
     visible_gap: float = 0.003  # decoded points closer than this to Pv are left to Pv
+    mls_k: int = 24  # neighbours of the moving least squares fit of Pv in Po (0: Pv as measured)
+    mls_upsample: float = 0.5  # ... points added at this share of Pv's spacing around each (0: none)
     min_points: int = 10
     seed: int = 0
 
@@ -83,12 +89,18 @@ def settings_with(items: list[str], base: CompletionSettings | None = None) -> C
 
 @dataclass
 class Completion:
-    """Po = Pv + Pr in the object frame with normals and certainty f, and how it was found."""
+    """Po = Pv + Pr in the object frame with normals and certainty f, and how it was found.
+
+    Po's first n_visible points are the visible side: the n_measured finite points of the given Pv,
+    row for row (moved onto the moving least squares fit when mls_k > 0), then the points added
+    between them; the rest is Pr.
+    """
 
     Po: np.ndarray
     normals: np.ndarray
     f: np.ndarray
     n_visible: int
+    n_measured: int
     object_T_prior: np.ndarray  # noqa: N815 (where the decoder's frame lies in the object frame)
     z: np.ndarray
     energy: float
@@ -234,15 +246,20 @@ class ShapeCompleter:
         object_T_prior = np.eye(4)
         object_T_prior[:3, :3] = R.detach().numpy().T
         object_T_prior[:3, 3] = c - R.detach().numpy().T @ t.detach().numpy()
-        gap = cKDTree(Pv).query(decoded, k=1)[0]
+        if s.mls_k > 0:
+            visible = np.concatenate(mls_resample(Pv, s.mls_k, s.mls_upsample))
+        else:
+            visible = Pv
+        gap = cKDTree(visible).query(decoded, k=1)[0]
         Pr = decoded[gap > s.visible_gap]
-        Po = np.concatenate([Pv, Pr])
-        f = np.r_[np.full(len(Pv), F_VISIBLE), np.full(len(Pr), F_RECONSTRUCTED)]
+        Po = np.concatenate([visible, Pr])
+        f = np.r_[np.full(len(visible), F_VISIBLE), np.full(len(Pr), F_RECONSTRUCTED)]
         return Completion(
             Po=Po,
             normals=outward_normals(Po),
             f=f,
-            n_visible=len(Pv),
+            n_visible=len(visible),
+            n_measured=len(Pv),
             object_T_prior=object_T_prior,
             z=z.detach().numpy()[0],
             energy=energy,

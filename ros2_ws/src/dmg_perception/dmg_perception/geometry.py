@@ -102,6 +102,39 @@ def chamfer_t(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     return 0.5 * (_dist(A, _gather(B, a2b)).mean(dim=-1) + _dist(B, _gather(A, b2a)).mean(dim=-1))
 
 
+def mls_resample(P: np.ndarray, k: int = 24, upsample: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Moving least squares on a noisy scan, as PCL's MovingLeastSquares with local-plane upsampling.
+
+    Around every point of P a local frame from the PCA of its k nearest neighbours (normal: the
+    least-variance axis) and a quadric height h(u, v) fitted to them by least squares; the point
+    moves onto the quadric along the normal, and, with upsample > 0, four points are added on the
+    quadric at +-upsample x (P's median spacing) along the two tangent axes, which fills the gaps
+    between the sensor's pixels. Returns (P moved, row for row; the added points).
+    """
+    k = min(k, len(P))
+    if k < 12:  # too few for a quadric (6 coefficients): the points as they are
+        return P.copy(), np.zeros((0, 3))
+    dist, idx = cKDTree(P).query(P, k=k)
+    N = P[idx] - P[:, None]  # the neighbourhoods, around their own point
+    C = N - N.mean(axis=1, keepdims=True)
+    _, V = np.linalg.eigh(np.einsum("nki,nkj->nij", C, C))
+    n, t1, t2 = V[:, :, 0], V[:, :, 2], V[:, :, 1]
+    u, v, h = (np.einsum("nki,ni->nk", N, a) for a in (t1, t2, n))
+    A = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1)
+    coef = np.linalg.solve(
+        np.einsum("nki,nkj->nij", A, A) + 1e-12 * np.eye(6), np.einsum("nki,nk->ni", A, h)[..., None]
+    )[..., 0]
+    moved = P + coef[:, :1] * n
+    if upsample <= 0:
+        return moved, np.zeros((0, 3))
+    s = upsample * float(np.median(dist[:, 1]))
+    added = []
+    for du, dv in ((s, 0.0), (-s, 0.0), (0.0, s), (0.0, -s)):
+        hh = coef @ np.array([1.0, du, dv, du * du, du * dv, dv * dv])
+        added.append(P + du * t1 + dv * t2 + hh[:, None] * n)
+    return moved, np.concatenate(added)
+
+
 def outward_normals(P: np.ndarray, k: int = 16, reach: float | None = None) -> np.ndarray:
     """Unit normals of the surface sampled by P, turned away from the solid's local interior.
 

@@ -58,6 +58,8 @@ class PerceptionNode(Node):
             "pose_top": d.pose_top,
             "lr_z": d.lr_z,
             "refine_pose": d.refine_pose,
+            "mls_k": d.mls_k,
+            "mls_upsample": d.mls_upsample,
             "weights": "",
             "margin": SelfFilter.margin,
             "gripper_margin": SelfFilter.gripper_margin,
@@ -215,6 +217,8 @@ class PerceptionNode(Node):
                 pose_top=self.param("pose_top"),
                 lr_z=self.param("lr_z"),
                 refine_pose=self.param("refine_pose"),
+                mls_k=self.param("mls_k"),
+                mls_upsample=self.param("mls_upsample"),
             )
 
     def destroy_node(self) -> None:
