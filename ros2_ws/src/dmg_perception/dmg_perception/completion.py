@@ -246,10 +246,7 @@ class ShapeCompleter:
         object_T_prior = np.eye(4)
         object_T_prior[:3, :3] = R.detach().numpy().T
         object_T_prior[:3, 3] = c - R.detach().numpy().T @ t.detach().numpy()
-        if s.mls_k > 0:
-            visible = np.concatenate(mls_resample(Pv, s.mls_k, s.mls_upsample))
-        else:
-            visible = Pv
+        visible = np.concatenate(mls_resample(Pv, s.mls_k, s.mls_upsample))  # mls_k < 12: Pv as given
         gap = cKDTree(visible).query(decoded, k=1)[0]
         Pr = decoded[gap > s.visible_gap]
         Po = np.concatenate([visible, Pr])
