@@ -64,7 +64,7 @@ class CompletionSettings:
     dense_grid: int = 6  # (u, v) grid per coarse point for Pr: 256 * 36 = 9216 decoded points
     trim: float = 0.0  # share of the largest Pv distances left out of Diff (robustness to flying pixels)
     visible_gap: float = 0.003  # decoded points closer than this to Pv are left to Pv
-    mls_k: int = 24  # neighbours of the moving least squares fit of Pv in Po (0: Pv as measured)
+    mls_k: int = 24  # neighbours of the moving least squares fit of Pv in Po (below 12, e.g. 0: as measured)
     mls_upsample: float = 0.5  # ... points added at this share of Pv's spacing around each (0: none)
     min_points: int = 10
     seed: int = 0
@@ -92,7 +92,7 @@ class Completion:
     """Po = Pv + Pr in the object frame with normals and certainty f, and how it was found.
 
     Po's first n_visible points are the visible side: the n_measured finite points of the given Pv,
-    row for row (moved onto the moving least squares fit when mls_k > 0), then the points added
+    row for row (moved onto the moving least squares fit when mls_k >= 12), then the points added
     between them; the rest is Pr.
     """
 
