@@ -248,6 +248,9 @@ def test_contact_tolerance_follows_the_cloud_noise(box):
 
     params = DMGParams()
     assert box.noise < 0.0003 and contact_tolerance(box, params) == pytest.approx(0.002)
+    # a completed cloud (some points reconstructed, f 0.5) is smooth but its hidden side is off
+    f = np.where(box.points[:, 2] > 0, 0.9, 0.5)
+    assert contact_tolerance(ObjectCloud(box.points, box.normals, f), params) == pytest.approx(0.0035)
     rng = np.random.default_rng(0)
     noisy = ObjectCloud(box.points + rng.normal(0, 0.001, box.points.shape), box.normals)
     assert 0.0007 < noisy.noise < 0.002

@@ -151,12 +151,13 @@ def outward_normals(P: np.ndarray, k: int = 16, reach: float | None = None) -> n
         reach = float(np.clip(1.5 * np.ptp(proj[:, 2]), 0.01, 0.06))
     rng = np.random.default_rng(0)
     S = P[rng.permutation(len(P))[: min(len(P), 400)]]
-    centres = np.empty_like(P)
-    for i in range(0, len(P), 4096):  # the mean of the subsample points within reach, in blocks
-        Q = P[i : i + 4096]
-        near = (((Q[:, None, :] - S[None]) ** 2).sum(-1) < reach**2).astype(float)
-        count = near.sum(1, keepdims=True)
-        centres[i : i + 4096] = np.where(count > 0, near @ S / np.maximum(count, 1), P.mean(axis=0))
+    # the mean of the subsample points within reach, at up to 2000 anchors of P (it changes slowly
+    # along the surface), each point taking its nearest anchor's
+    A = P[rng.permutation(len(P))[: min(len(P), 2000)]]
+    near = (((A[:, None, :] - S[None]) ** 2).sum(-1) < reach**2).astype(float)
+    count = near.sum(1, keepdims=True)
+    at_anchor = np.where(count > 0, near @ S / np.maximum(count, 1), P.mean(axis=0))
+    centres = at_anchor[cKDTree(A).query(P, k=1)[1]]
     flip = np.einsum("ij,ij->i", n, P - centres) < 0
     n[flip] *= -1
     return n

@@ -623,7 +623,9 @@ class OnlineDMG:
         the new cloud, still passes (3); g is recomputed. Components are rebuilt from the kept edges.
         Nodes next to a dropped node are queued to be expanded again. `self` is left unchanged.
         """
-        tol = noise_tolerance(self.params.contact_tol, cloud.noise)
+        tol = noise_tolerance(
+            self.params.contact_tol, cloud.noise, bool(np.any(cloud.f < self.params.f_certain))
+        )
         gripper = dataclasses.replace(self.gripper, contact_tol=tol, min_hits=noise_min_hits(cloud.noise))
         new = OnlineDMG(cloud, gripper, self.params)
         if not self.nodes:

@@ -18,6 +18,9 @@ from dmg_planner.exceptions import ParameterError
 
 NOISE_FACTOR = 2.5  # contact tolerance against a cloud's surface noise
 MAX_CONTACT_TOL = 0.006  # never more: the finger pad is 8 mm deep
+# at least this on a completed cloud (points with f < f_certain): its hidden side is 2 to 3 mm off
+# the real surface (docs/BENCHMARKS.md, held hammers) while smooth, so its noise does not show it
+RECONSTRUCTED_TOL = 0.0035
 
 
 NOISY = 0.0005  # a cloud noisier than this [m] needs MIN_HITS_NOISY points to block an angle
@@ -29,9 +32,11 @@ def noise_min_hits(noise: float) -> int:
     return MIN_HITS_NOISY if noise > NOISY else 1
 
 
-def noise_tolerance(contact_tol: float, noise: float) -> float:
-    """contact_tol, widened to NOISE_FACTOR times a cloud's surface noise (at most MAX_CONTACT_TOL)."""
-    return float(max(contact_tol, min(NOISE_FACTOR * noise, MAX_CONTACT_TOL)))
+def noise_tolerance(contact_tol: float, noise: float, reconstructed: bool = False) -> float:
+    """contact_tol, widened to NOISE_FACTOR times a cloud's surface noise (at most MAX_CONTACT_TOL),
+    and to RECONSTRUCTED_TOL on a cloud with reconstructed points."""
+    tol = max(contact_tol, min(NOISE_FACTOR * noise, MAX_CONTACT_TOL))
+    return float(max(tol, RECONSTRUCTED_TOL) if reconstructed else tol)
 
 
 @dataclass

@@ -41,8 +41,9 @@ class PlanResult:
 
 
 def contact_tolerance(cloud: ObjectCloud, params: DMGParams) -> float:
-    """params.contact_tol, widened to 2.5 times the cloud's surface noise (at most 6 mm)."""
-    return noise_tolerance(params.contact_tol, cloud.noise)
+    """params.contact_tol, widened to 2.5 times the cloud's surface noise (at most 6 mm), and to
+    3.5 mm on a completed cloud (some f below f_certain): its hidden side is that far off."""
+    return noise_tolerance(params.contact_tol, cloud.noise, bool(np.any(cloud.f < params.f_certain)))
 
 
 def new_dmg(
