@@ -60,12 +60,13 @@ def main() -> None:
         full, truth, err = shown[c]
         sub = truth[:: max(1, len(truth) // 6000)]
         ax = fig.add_subplot(len(classes), 2, 2 * row + 1, projection="3d")
-        scatter(ax, [(full.Pv, "tab:blue", 0.6)], f"{c}: partial view Pv ({full.n_visible} points)")
+        measured = full.Po[: full.n_measured]  # Pv row for row (moved onto its MLS fit)
+        scatter(ax, [(measured, "tab:blue", 0.6)], f"{c}: partial view Pv ({full.n_measured} points)")
         ax = fig.add_subplot(len(classes), 2, 2 * row + 2, projection="3d")
         scatter(
             ax,
             [(sub, "0.85", 0.3), (full.Pr, "tab:orange", 0.3), (full.Pv, "tab:blue", 0.6)],
-            f"Po = Pv + Pr ({len(full.Pr)} reconstructed), Chamfer {1000 * err:.2f} mm",
+            f"Po: Pv resampled ({full.n_visible}) + Pr ({len(full.Pr)}), Chamfer {1000 * err:.2f} mm",
         )
     fig.tight_layout()
     out = Path(a.out)

@@ -31,13 +31,8 @@ def held_out_hammer():
 
 
 def test_latent_search_lowers_its_energy_and_beats_the_partial_view(completer, held_out_hammer):
-    """Equation (1) lowers its own objective; both completions beat Pv alone.
-
-    Against the encoder alone the latent search is not a sure win on held-out instances of the
-    training families (docs/BENCHMARKS.md: better on some seeds, worse on others, neutral on
-    average), so only "no large regression" is asserted; the issue's "beats the encoder alone"
-    test is not written.
-    """
+    """Equation (1) lowers its own objective; both completions beat Pv alone; on this one hammer
+    only "no large regression" against the encoder (the next test compares them over 12)."""
     Pv, truth = held_out_hammer
     encoder_only = completer.complete(Pv, "hammer", iterations=0)
     full = completer.complete(Pv, "hammer")
@@ -45,6 +40,22 @@ def test_latent_search_lowers_its_energy_and_beats_the_partial_view(completer, h
     assert chamfer(full.Po, truth) < 0.85 * chamfer(Pv, truth)
     assert chamfer(encoder_only.Po, truth) < 0.85 * chamfer(Pv, truth)
     assert chamfer(full.decoded, truth) < 1.15 * chamfer(encoder_only.decoded, truth)
+
+
+def test_completion_of_held_out_hammers_beats_the_encoder_alone(completer):
+    """Equation (1) against the encoder's z (iterations=0, all else equal), on 12 held-out hammers
+    in random orientations: lower mean Chamfer of Po. Per hammer it is not a sure win (6 to 10 of
+    12 better); the mean over 12 was lower on each of the seeds 100 to 105 (by 1.0 to 3.4 %,
+    measured); this test uses 100."""
+    from dmg_perception.views import held_out_view
+
+    rng = np.random.default_rng(100)
+    full, encoder = [], []
+    for _ in range(12):
+        _, Pv, truth, _ = held_out_view("hammer", rng, 30000)
+        full.append(chamfer(completer.complete(Pv, "hammer").Po, truth))
+        encoder.append(chamfer(completer.complete(Pv, "hammer", iterations=0).Po, truth))
+    assert np.mean(full) < np.mean(encoder)
 
 
 def test_pose_search_finds_the_orientation(completer, held_out_hammer):
