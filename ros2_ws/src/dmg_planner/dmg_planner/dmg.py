@@ -9,7 +9,6 @@ from the initial ones until the desired ones are reachable.
 
 from __future__ import annotations
 
-import dataclasses
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -19,7 +18,7 @@ from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import GraspError
 from dmg_planner.geometry import angle_about, cross3, reference_direction, unit
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import GripperModel, noise_min_hits, noise_tolerance, theta_runs
+from dmg_planner.gripper import GripperModel, theta_runs
 from dmg_planner.params import DMGParams
 
 LINE_COS = np.cos(np.radians(10.0))  # opposite nodes lie this close to the grasp line
@@ -623,10 +622,7 @@ class OnlineDMG:
         the new cloud, still passes (3); g is recomputed. Components are rebuilt from the kept edges.
         Nodes next to a dropped node are queued to be expanded again. `self` is left unchanged.
         """
-        tol = noise_tolerance(
-            self.params.contact_tol, cloud.noise, bool(np.any(cloud.f < self.params.f_certain))
-        )
-        gripper = dataclasses.replace(self.gripper, contact_tol=tol, min_hits=noise_min_hits(cloud.noise))
+        gripper = self.gripper.fitted_to(cloud, self.params.contact_tol, self.params.f_certain)
         new = OnlineDMG(cloud, gripper, self.params)
         if not self.nodes:
             return new

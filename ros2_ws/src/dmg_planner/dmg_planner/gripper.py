@@ -10,7 +10,7 @@ an angle is lost when the object reaches farther than the finger length minus 2 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -66,6 +66,16 @@ class GripperModel:
         if missing:
             raise ParameterError(f"gripper config lacks {missing}")
         return cls(**{k: float(cfg[k]) for k in keys}, contact_tol=contact_tol, palm_margin=palm_margin)
+
+    def fitted_to(self, cloud, contact_tol: float, f_certain: float) -> GripperModel:
+        """This gripper with its contact tolerance and outlier count fitted to a cloud (its .noise and
+        certainty .f): noise_tolerance, reconstructed when some f is below f_certain; noise_min_hits."""
+        reconstructed = bool(np.any(cloud.f < f_certain))
+        return replace(
+            self,
+            contact_tol=noise_tolerance(contact_tol, cloud.noise, reconstructed),
+            min_hits=noise_min_hits(cloud.noise),
+        )
 
     @property
     def palm_clearance(self) -> float:

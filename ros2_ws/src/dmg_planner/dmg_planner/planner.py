@@ -10,7 +10,7 @@ import numpy as np
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.dmg import GrowStats, OnlineDMG
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import GripperModel, noise_min_hits, noise_tolerance
+from dmg_planner.gripper import GripperModel
 from dmg_planner.motions import Motion
 from dmg_planner.params import DMGParams
 from dmg_planner.search import CRITERIA, Path, search, to_motions
@@ -43,7 +43,7 @@ class PlanResult:
 def contact_tolerance(cloud: ObjectCloud, params: DMGParams) -> float:
     """params.contact_tol, widened to 2.5 times the cloud's surface noise (at most 6 mm), and to
     3.5 mm on a completed cloud (some f below f_certain): its hidden side is that far off."""
-    return noise_tolerance(params.contact_tol, cloud.noise, bool(np.any(cloud.f < params.f_certain)))
+    return gripper_for(cloud, params).contact_tol
 
 
 def new_dmg(
@@ -56,9 +56,8 @@ def new_dmg(
 
 def gripper_for(cloud: ObjectCloud, params: DMGParams) -> GripperModel:
     """The YuMi gripper with its contact tolerance and outlier count fitted to the cloud's noise."""
-    gripper = GripperModel.from_config(contact_tolerance(cloud, params), params.palm_margin)
-    gripper.min_hits = noise_min_hits(cloud.noise)
-    return gripper
+    gripper = GripperModel.from_config(palm_margin=params.palm_margin)
+    return gripper.fitted_to(cloud, params.contact_tol, params.f_certain)
 
 
 def plan(
