@@ -45,8 +45,9 @@ def test_latent_search_lowers_its_energy_and_beats_the_partial_view(completer, h
 def test_completion_of_held_out_hammers_beats_the_encoder_alone(completer):
     """Equation (1) against the encoder's z (iterations=0, all else equal), on 12 held-out hammers
     in random orientations: lower mean Chamfer of Po. Per hammer it is not a sure win (6 to 10 of
-    12 better); the mean over 12 was lower on each of the seeds 100 to 105 (by 1.0 to 3.4 %,
-    measured); this test uses 100."""
+    12 better); the mean over 12 was lower on each of the seeds 100 to 105, by 1.0 to 3.4 %
+    (`bench/bench_perception_completion.py --classes hammer --per-class 12 --seed S --variants
+    full,encoder --truth-points 30000` draws the same hammers); this test uses 100."""
     from dmg_perception.views import held_out_view
 
     rng = np.random.default_rng(100)
