@@ -66,9 +66,13 @@ def chamfer(A: np.ndarray, B: np.ndarray) -> float:
 def _nearest_one_way(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     """Index of the nearest point of B (.., M, 3) for every point of A (.., N, 3), without gradient."""
     with torch.no_grad():
-        # |a|^2 is the same along a row, so it does not change which b is nearest
-        d2 = (B * B).sum(-1)[..., None, :] - 2 * A @ B.transpose(-1, -2)
-        return d2.min(dim=-1).indices
+        lead = torch.broadcast_shapes(A.shape[:-2], B.shape[:-2])
+        A3 = A.expand(*lead, *A.shape[-2:]).reshape(-1, *A.shape[-2:])
+        B3 = B.expand(*lead, *B.shape[-2:]).reshape(-1, *B.shape[-2:])
+        # |b|^2 - 2 a.b in one fused product; |a|^2 is the same along a row, so it does not change
+        # which b is nearest
+        d2 = torch.baddbmm((B3 * B3).sum(-1)[:, None, :], A3, B3.transpose(1, 2), alpha=-2)
+        return d2.min(dim=-1).indices.reshape(*lead, A.shape[-2])
 
 
 def _nearest(A: torch.Tensor, B: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -45,6 +45,7 @@ class Settings:
     n_gt: int = 1024  # points of the full cloud
     n_coarse: int = 256  # coarse points of the decoder (PriorConfig)
     patch: float = 0.05  # half side of each coarse point's (u, v) patch, network units (PriorConfig)
+    dec_width: int = 256  # the coarse decoder's hidden layers: dec_width, 2 * dec_width (PriorConfig)
     fine_per_coarse: int = 4  # random (u, v) per coarse point while training
     batch: int = 32
     steps: int = 4000
@@ -157,7 +158,10 @@ def train(s: Settings, progress: bool = True, resume: bool = False) -> dict:
         s.seed + 1000,
     )
     t_data = time.time() - t0
-    model = ShapePrior(PriorConfig(classes=tuple(s.classes), n_coarse=s.n_coarse, patch=s.patch))
+    cfg = PriorConfig(
+        classes=tuple(s.classes), n_coarse=s.n_coarse, patch=s.patch, dec_hidden=(s.dec_width, 2 * s.dec_width)
+    )
+    model = ShapePrior(cfg)
     opt = torch.optim.Adam(model.parameters(), lr=s.lr)
     step, best, history = 0, math.inf, {"loss": [], "val_chamfer": [], "data_s": t_data}
     ckpt = out / "checkpoint.pt"
