@@ -159,7 +159,10 @@ def train(s: Settings, progress: bool = True, resume: bool = False) -> dict:
     )
     t_data = time.time() - t0
     cfg = PriorConfig(
-        classes=tuple(s.classes), n_coarse=s.n_coarse, patch=s.patch, dec_hidden=(s.dec_width, 2 * s.dec_width)
+        classes=tuple(s.classes),
+        n_coarse=s.n_coarse,
+        patch=s.patch,
+        dec_hidden=(s.dec_width, 2 * s.dec_width),
     )
     model = ShapePrior(cfg)
     opt = torch.optim.Adam(model.parameters(), lr=s.lr)
