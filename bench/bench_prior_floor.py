@@ -1,6 +1,6 @@
 """How well could the shape prior's decoder represent the held-out shapes at all?
 
-    nice .venv/bin/python bench/bench_prior_floor.py [--per-class 5] [--seed 5000] [--steps 300]
+    nice .venv/bin/python bench/bench_prior_floor.py [--per-class 5] [--seed 5000] [--steps 300] [--weights FILE]
 
 For each held-out instance (one noisy partial view in a random orientation, as in
 bench_perception_completion.py) the completion's decoded cloud dec(z*) is compared with the true
@@ -61,9 +61,10 @@ def main() -> None:
     p.add_argument("--classes", help="comma-separated subset (default: all the prior knows)")
     p.add_argument("--truth-points", type=int, default=200000)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--weights", help="shape prior weights (default: the shipped ones)")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
-    completer = ShapeCompleter()
+    completer = ShapeCompleter(weights=a.weights)
     completer.model.requires_grad_(False)
     classes = a.classes.split(",") if a.classes else list(completer.classes)
     rng = np.random.default_rng(a.seed)
