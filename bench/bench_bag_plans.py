@@ -1,7 +1,7 @@
 """Perception to plan on every frame of a bag: how often does the demo's task plan on the completed cloud?
 
     dmg-record-sim --out out/bags/hammer_40 --frames 40 --seed 7      # once: 40 frames of the demo's scene
-    nice .venv/bin/python bench/bench_bag_plans.py --bag out/bags/hammer_40 [--set iterations=40 ...]
+    nice .venv/bin/python bench/bench_bag_plans.py --bag out/bags/hammer_40 [--set iterations=40 ...] [--weights FILE]
 
 For each depth image of the bag (with the nearest joint state and the latest camera_info), what
 perception_node does (self-filter, segmentation into the gripper frame, completion with the given
@@ -81,6 +81,7 @@ def main() -> None:
         help="a planner parameter over the demo's",
     )
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--weights", help="shape prior weights (default: the shipped ones)")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     base = DMGParams()
@@ -91,7 +92,7 @@ def main() -> None:
         recorded = list(frames(Path(a.bag)))
     except (ValueError, PlannerError, BagError) as e:
         p.error(str(e))
-    completer = ShapeCompleter(settings=settings)
+    completer = ShapeCompleter(weights=a.weights, settings=settings)
     completer.warm_up()
     robot, segmenter, self_filter = RobotView(skip_links=("table",)), Segmenter(), None
     Gi, Gd = demo_task()

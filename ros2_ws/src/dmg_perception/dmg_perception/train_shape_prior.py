@@ -1,6 +1,6 @@
 """Train the shape prior (dmg-train-shape-prior). Settings first; run with --help to override a few.
 
-    nice dmg-train-shape-prior                     # the shipped model: measured 27 min 34 s on 2 cores
+    nice dmg-train-shape-prior                     # the shipped model: measured 18 min 9 s on 2 cores
     nice dmg-train-shape-prior --ship              # ... and write it over the shipped weights
 
 Data: random members of each family with their noisy partial views (dmg_perception.dataset), a
@@ -48,7 +48,7 @@ class Settings:
     dec_width: int = 256  # the coarse decoder's hidden layers: dec_width, 2 * dec_width (PriorConfig)
     fine_per_coarse: int = 4  # random (u, v) per coarse point while training
     batch: int = 32
-    steps: int = 6000
+    steps: int = 4000
     lr: float = 1e-3
     lr_final: float = 5e-5
     alpha_fine: float = 1.0
