@@ -102,6 +102,7 @@ def main() -> None:
         P, N = ycb_shape(a.truth).sample_surface(20000, rng=0)
         true_cloud = ObjectCloud(P @ T[:3, :3].T + T[:3, 3], N @ T[:3, :3].T)
     outcomes, gaps, noise, graphs, t_complete, t_plan = Counter(), [], [], [], [], []
+    offsets = []  # per frame, g1 and g2: the completed cloud under the fingertip, along the true normal
     for image, js, info in tqdm(recorded, desc="frames", mininterval=2):
         camera = Camera.from_k(info.width, info.height, list(info.k))
         if self_filter is None or self_filter.camera != camera:
@@ -117,7 +118,12 @@ def main() -> None:
         c = completer.complete(r.Pv, a.object_class)
         t_complete.append(c.seconds)
         cloud = ObjectCloud(c.Po, c.normals, c.f)
-        gaps.append(float(cloud.nearest(np.array([Gi.g1, Gi.g2]))[0].max()))
+        contacts = np.array([Gi.g1, Gi.g2])
+        gaps.append(float(cloud.nearest(contacts)[0].max()))
+        if true_cloud is not None:  # > 0: the cloud lies outside the true surface there, < 0: inside
+            at, near = true_cloud.nearest(contacts)[1], cloud.nearest(contacts)[1]
+            gap = c.Po[near] - true_cloud.points[at]
+            offsets.append(np.einsum("ij,ij->i", gap, true_cloud.normals[at]))
         noise.append(cloud.noise)
         t0 = time.perf_counter()
         try:  # as planner_node does: the gripper fitted with the node's parameters, the request's for the rest
@@ -152,6 +158,12 @@ def main() -> None:
         print(
             f"surface noise of the completed cloud (ObjectCloud.noise): median {1000 * np.median(noise):.2f} mm"
         )
+        if offsets:
+            o = 1000 * np.asarray(offsets)
+            print(
+                "completed cloud under the initial fingertips, along the true outward normal (- inside): "
+                + ", ".join(f"g{k + 1} median {np.median(o[:, k]):+.1f} mm" for k in range(2))
+            )
         print(f"completion {np.median(t_complete):.2f} s median, planning {np.median(t_plan):.2f} s median")
     for label, ok in (("planned", True), ("no plan", False)):
         g = np.array([(n_, c_) for s_, n_, c_ in graphs if s_ == ok], float).reshape(-1, 2)
