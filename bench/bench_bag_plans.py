@@ -32,6 +32,7 @@ from dmg_executor.exceptions import BagError
 from dmg_perception.camera import Camera
 from dmg_perception.cloud_msg import image_to_depth
 from dmg_perception.completion import ShapeCompleter, settings_with
+from dmg_perception.exceptions import WeightsError
 from dmg_perception.pipeline import RobotView, process_frame
 from dmg_perception.segmentation import Segmenter
 from dmg_perception.self_filter import SelfFilter
@@ -90,17 +91,19 @@ def main() -> None:
         overrides = {k: float(v) for k, _, v in (item.partition("=") for item in a.param)}
         params = base.replace(**{**PARTIAL, **overrides})
         recorded = list(frames(Path(a.bag)))
-    except (ValueError, PlannerError, BagError) as e:
+        completer = ShapeCompleter(weights=a.weights, settings=settings)
+    except (ValueError, PlannerError, BagError, WeightsError) as e:
         p.error(str(e))
-    completer = ShapeCompleter(weights=a.weights, settings=settings)
     completer.warm_up()
     robot, segmenter, self_filter = RobotView(skip_links=("table",)), Segmenter(), None
     Gi, Gd = demo_task()
+    contacts = np.array([Gi.g1, Gi.g2])
     true_cloud, valid, problems = None, 0, Counter()
     if a.truth:  # the true surface in the gripper frame, where Po is
         T = pose((-a.grasp_x, 0.0, 0.0))
         P, N = ycb_shape(a.truth).sample_surface(20000, rng=0)
         true_cloud = ObjectCloud(P @ T[:3, :3].T + T[:3, 3], N @ T[:3, :3].T)
+        at = true_cloud.nearest(contacts)[1]  # the true surface under the fingertips
     outcomes, gaps, noise, graphs, t_complete, t_plan = Counter(), [], [], [], [], []
     offsets = []  # per frame, g1 and g2: the completed cloud under the fingertip, along the true normal
     for image, js, info in tqdm(recorded, desc="frames", mininterval=2):
@@ -118,10 +121,9 @@ def main() -> None:
         c = completer.complete(r.Pv, a.object_class)
         t_complete.append(c.seconds)
         cloud = ObjectCloud(c.Po, c.normals, c.f)
-        contacts = np.array([Gi.g1, Gi.g2])
-        gaps.append(float(cloud.nearest(contacts)[0].max()))
+        d, near = cloud.nearest(contacts)
+        gaps.append(float(d.max()))
         if true_cloud is not None:  # > 0: the cloud lies outside the true surface there, < 0: inside
-            at, near = true_cloud.nearest(contacts)[1], cloud.nearest(contacts)[1]
             gap = c.Po[near] - true_cloud.points[at]
             offsets.append(np.einsum("ij,ij->i", gap, true_cloud.normals[at]))
         noise.append(cloud.noise)

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from dmg_perception.completion import ShapeCompleter, settings_with
+from dmg_perception.exceptions import WeightsError
 from dmg_perception.geometry import chamfer
 from dmg_perception.views import held_out_view
 
@@ -69,7 +70,10 @@ def main() -> None:
     if unknown:
         p.error(f"unknown variants {sorted(unknown)}; known: {', '.join(ALL_VARIANTS)}")
     chosen = {ALL_VARIANTS[k][0]: ALL_VARIANTS[k][1] for k in a.variants.split(",")}
-    completer = ShapeCompleter(weights=a.weights, settings=settings)
+    try:
+        completer = ShapeCompleter(weights=a.weights, settings=settings)
+    except WeightsError as e:
+        p.error(str(e))
     first_call = completer.warm_up()  # torch's one-time set-up, paid once per process (the node: at start)
     classes = a.classes.split(",") if a.classes else list(completer.classes)
     rng = np.random.default_rng(a.seed)

@@ -23,6 +23,7 @@ import yumi_description as yd
 from dmg_executor.sim import HeldObjectSim
 from dmg_perception.camera import Camera
 from dmg_perception.completion import ShapeCompleter
+from dmg_perception.exceptions import WeightsError
 from dmg_perception.geometry import chamfer
 from dmg_perception.pipeline import process_frame
 from dmg_perception.segmentation import Segmenter
@@ -40,7 +41,10 @@ def main() -> None:
     p.add_argument("--seed-radius", type=float, help="segmentation's seed radius, m (default: Segmenter's)")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
-    completer = ShapeCompleter(weights=a.weights)
+    try:
+        completer = ShapeCompleter(weights=a.weights)
+    except WeightsError as e:
+        p.error(str(e))
     completer.warm_up()
     segmenter = Segmenter() if a.seed_radius is None else Segmenter(seed_radius=a.seed_radius)
     self_filter = SelfFilter(Camera.from_yaml(yd.config_path("kinect")))

@@ -19,6 +19,7 @@ import torch
 from tqdm import tqdm
 
 from dmg_perception.completion import ShapeCompleter
+from dmg_perception.exceptions import WeightsError
 from dmg_perception.geometry import chamfer_t, nn_distances, rodrigues
 from dmg_perception.shape_prior import grid_uv
 from dmg_perception.views import held_out_view
@@ -64,7 +65,10 @@ def main() -> None:
     p.add_argument("--weights", help="shape prior weights (default: the shipped ones)")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
-    completer = ShapeCompleter(weights=a.weights)
+    try:
+        completer = ShapeCompleter(weights=a.weights)
+    except WeightsError as e:
+        p.error(str(e))
     completer.model.requires_grad_(False)
     classes = a.classes.split(",") if a.classes else list(completer.classes)
     rng = np.random.default_rng(a.seed)
