@@ -3,6 +3,7 @@
     nice .venv/bin/python bench/bench_perception_completion.py [--per-class 10] [--seed 5000]
         [--weights FILE] [--variants full,encoder,nopose,nopose-encoder,truepose] [--classes hammer,...]
         [--set NAME=VALUE ...]   (a completion setting, e.g. --set iterations=20 --set lr_z=0.02)
+        [--oracle]   (also: what a perfect hidden side would score, and the target per class)
 
 For each class, random instances from a seed the training never used, one rendered noisy partial
 view each (Kinect v2 model at 0.6 to 1.1 m, possibly a finger-sized hole), turned into a random
@@ -10,6 +11,12 @@ orientation (completion must find the pose). Reported: Chamfer distance (symmetr
 nearest-neighbour, not squared) of Po, and of Pv alone, to a dense sample of the true surface,
 in mm and relative to each of the object's three dimensions (largest first); the same for four
 variants of the method; time per cloud.
+
+--oracle adds two diagnostics that no method can beat with this view and this many points: Po's own
+visible side with the true hidden side (true surface samples farther than visible_gap from it, as
+many as Pr has), and true surface samples alone (as many as Po has); and the issue's target per
+class, half the paper's 0.78 / 2 / 7.8 % of the three dimensions, as the largest Chamfer in mm that
+meets all three.
 """
 
 from __future__ import annotations
@@ -23,8 +30,10 @@ import torch
 from dmg_perception.completion import ShapeCompleter, settings_with
 from dmg_perception.exceptions import WeightsError
 from dmg_perception.geometry import chamfer
-from dmg_perception.views import held_out_view
+from dmg_perception.views import HALF_PAPER, held_out_view, perfect_hidden_side
 
+PERFECT_HIDDEN = "perfect hidden side (diagnostic)"
+TRUE_SAMPLES = "true surface samples only (diagnostic)"
 ALL_VARIANTS = {  # key: (column title, overrides of the completion settings)
     "full": ("full (pose search + latent opt.)", dict()),
     "encoder": ("encoder only (pose search, no latent opt.)", dict(iterations=0)),
@@ -53,6 +62,11 @@ def main() -> None:
         metavar="NAME=VALUE",
         help="override a completion setting, e.g. --set iterations=15 --set lr_z=0.03",
     )
+    p.add_argument(
+        "--oracle",
+        action="store_true",
+        help="add Po's visible side with the true hidden side, and true samples alone, as columns",
+    )
     p.add_argument("--threads", type=int, default=2)
     p.add_argument(
         "--truth-points",
@@ -70,6 +84,9 @@ def main() -> None:
     if unknown:
         p.error(f"unknown variants {sorted(unknown)}; known: {', '.join(ALL_VARIANTS)}")
     chosen = {ALL_VARIANTS[k][0]: ALL_VARIANTS[k][1] for k in a.variants.split(",")}
+    full = ALL_VARIANTS["full"][0]
+    if a.oracle and full not in chosen:
+        p.error("--oracle needs the variant full (its Po's visible side and Pr count)")
     try:
         completer = ShapeCompleter(weights=a.weights, settings=settings)
     except WeightsError as e:
@@ -77,7 +94,8 @@ def main() -> None:
     first_call = completer.warm_up()  # torch's one-time set-up, paid once per process (the node: at start)
     classes = a.classes.split(",") if a.classes else list(completer.classes)
     rng = np.random.default_rng(a.seed)
-    rows = {v: {c: [] for c in classes} for v in chosen}
+    columns = [*chosen, *((PERFECT_HIDDEN, TRUE_SAMPLES) if a.oracle else ())]
+    rows = {v: {c: [] for c in classes} for v in columns}
     partial_rows = {c: [] for c in classes}
     times = {v: [] for v in chosen}
     sizes = {c: [] for c in classes}
@@ -94,6 +112,12 @@ def main() -> None:
                 out = completer.complete(P, c, **kw)
                 times[v].append(time.perf_counter() - t0)
                 rows[v][c].append(chamfer(out.Po, T))
+                if a.oracle and v == full:
+                    draw = np.random.default_rng(len(rows[v][c]))
+                    perfect = perfect_hidden_side(out.Pv, len(out.Pr), truth, settings.visible_gap, draw)
+                    rows[PERFECT_HIDDEN][c].append(chamfer(perfect, truth))
+                    samples = truth[draw.choice(len(truth), len(out.Po), replace=False)]
+                    rows[TRUE_SAMPLES][c].append(chamfer(samples, truth))
     dims = {c: np.mean(sizes[c], axis=0) for c in classes}
 
     def fmt(values: list[float], c: str) -> str:
@@ -103,20 +127,24 @@ def main() -> None:
 
     print(f"weights {a.weights or 'shipped'}, {settings}")
     print(f"held-out instances per class: {a.per_class}, seed {a.seed}\n")
-    print("| class | mean dims (cm) | Pv alone | " + " | ".join(chosen) + " |")
-    print("|---|---|---|" + "---|" * len(chosen))
+    target = " | target (half the paper)" if a.oracle else ""
+    print("| class | mean dims (cm) | Pv alone | " + " | ".join(columns) + target + " |")
+    print("|---|---|---|" + "---|" * (len(columns) + bool(target)))
     for c in classes:
         d = " x ".join(f"{100 * x:.1f}" for x in dims[c])
+        t = f" | {1000 * np.min(HALF_PAPER * dims[c]):.2f} mm" if a.oracle else ""
         print(
             f"| {c} | {d} | {fmt(partial_rows[c], c)} | "
-            + " | ".join(fmt(rows[v][c], c) for v in chosen)
+            + " | ".join(fmt(rows[v][c], c) for v in columns)
+            + t
             + " |"
         )
-    all_rel = {v: np.mean([np.mean(rows[v][c]) / dims[c] for c in classes], axis=0) for v in chosen}
+    all_rel = {v: np.mean([np.mean(rows[v][c]) / dims[c] for c in classes], axis=0) for v in columns}
     pv_rel = np.mean([np.mean(partial_rows[c]) / dims[c] for c in classes], axis=0)
     print("| mean over classes (relative) | | " + " / ".join(f"{100 * x:.2f}" for x in pv_rel) + " % | "
-          + " | ".join(" / ".join(f"{100 * x:.2f}" for x in all_rel[v]) + " %" for v in chosen) + " |")  # fmt: skip
-    full, enc = ALL_VARIANTS["full"][0], ALL_VARIANTS["encoder"][0]
+          + " | ".join(" / ".join(f"{100 * x:.2f}" for x in all_rel[v]) + " %" for v in columns)
+          + (" | " + " / ".join(f"{100 * x:.2f}" for x in HALF_PAPER) + " %" if a.oracle else "") + " |")  # fmt: skip
+    enc = ALL_VARIANTS["encoder"][0]
     if full in chosen and enc in chosen:  # per instance, not on average
         wins = {c: int(np.sum(np.array(rows[full][c]) < np.array(rows[enc][c]))) for c in classes}
         print("\nfull better than encoder only, per instance: "

@@ -5,8 +5,10 @@
 completion.png: for one held-out instance of each family, the noisy partial view Pv as the
 completion gets it (random orientation) and the completed cloud Po (Pv blue, Pr orange) over the
 true surface (grey), both in the object frame. completion_errors.png: Chamfer distance to the true
-surface of Pv alone, the encoder alone and the full completion, per family, over `per-class`
-instances (the same protocol as bench/bench_perception_completion.py).
+surface of Pv alone, the encoder alone, the full completion and (a diagnostic) the full
+completion's visible side with the true hidden side, per family, over `per-class` instances (the
+same protocol as bench/bench_perception_completion.py --oracle), with the issue's target (half the
+paper's figures) as a line.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from tqdm import tqdm
 
 from dmg_perception.completion import ShapeCompleter
 from dmg_perception.geometry import chamfer
-from dmg_perception.views import held_out_view
+from dmg_perception.views import HALF_PAPER, held_out_view, perfect_hidden_side
 
 
 def scatter(ax, clouds, title: str) -> None:
@@ -48,11 +50,18 @@ def main() -> None:
     classes = list(completer.classes)
     rng = np.random.default_rng(a.seed)
     errors = {c: [] for c in classes}
+    sizes = {c: [] for c in classes}
     shown = {}
     for c, i in tqdm([(c, i) for c in classes for i in range(a.per_class)], desc="instances", mininterval=2):
         shape, Pv, truth, _ = held_out_view(c, rng, 200000)
         full, encoder = completer.complete(Pv, c), completer.complete(Pv, c, iterations=0)
-        errors[c].append([chamfer(Pv, truth), chamfer(encoder.Po, truth), chamfer(full.Po, truth)])
+        perfect = perfect_hidden_side(
+            full.Pv, len(full.Pr), truth, completer.settings.visible_gap, np.random.default_rng(i)
+        )
+        errors[c].append(
+            [chamfer(Pv, truth), chamfer(encoder.Po, truth), chamfer(full.Po, truth), chamfer(perfect, truth)]
+        )
+        sizes[c].append(np.sort(shape.extent())[::-1])
         if i == 0:
             shown[c] = (full, truth, errors[c][-1][2])
     fig = plt.figure(figsize=(10, 2.6 * len(classes)))
@@ -73,12 +82,26 @@ def main() -> None:
     fig.savefig(out / "completion.png", dpi=90)
     plt.close(fig)
     mean = np.array([np.mean(errors[c], axis=0) for c in classes]) * 1000
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    w = 0.27
-    for k, (label, colour) in enumerate(
-        [("Pv alone", "0.6"), ("encoder only", "tab:green"), ("full: (2) + (1)", "tab:orange")]
-    ):
-        ax.bar(np.arange(len(classes)) + (k - 1) * w, mean[:, k], w, label=label, color=colour)
+    target = [1000 * np.min(HALF_PAPER * np.mean(sizes[c], axis=0)) for c in classes]
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    w = 0.2
+    bars = [
+        ("Pv alone", "0.6"),
+        ("encoder only", "tab:green"),
+        ("full: (2) + (1)", "tab:orange"),
+        ("its Pv + the true hidden side", "tab:purple"),
+    ]
+    for k, (label, colour) in enumerate(bars):
+        ax.bar(np.arange(len(classes)) + (k - 1.5) * w, mean[:, k], w, label=label, color=colour)
+    for i, t in enumerate(target):
+        ax.hlines(
+            t,
+            i - 2 * w,
+            i + 2 * w,
+            colors="k",
+            linestyles="--",
+            label="target (half the paper)" if i == 0 else None,
+        )
     ax.set_xticks(np.arange(len(classes)), classes)
     ax.set(
         ylabel="Chamfer to the true surface (mm)",

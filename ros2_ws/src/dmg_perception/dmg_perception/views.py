@@ -90,3 +90,19 @@ def held_out_view(
     R = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
     Pv = partial_view(shape, rng) @ R.T
     return shape, Pv, truth @ R.T, R
+
+
+# The issue's accuracy target: half the paper's 0.78 / 2 / 7.8 %, of the three dimensions largest first
+HALF_PAPER = np.array([0.0039, 0.01, 0.039])
+
+
+def perfect_hidden_side(
+    visible: np.ndarray, n_hidden: int, truth: np.ndarray, gap: float, rng: np.random.Generator
+) -> np.ndarray:
+    """What a completion with a perfect prior would give, as a diagnostic: the visible side as it is,
+    and `n_hidden` samples of the true surface (`truth`) farther than `gap` from it."""
+    from scipy.spatial import cKDTree
+
+    hidden = truth[cKDTree(visible).query(truth, k=1)[0] > gap]
+    pick = rng.choice(len(hidden), min(n_hidden, len(hidden)), replace=False)
+    return np.concatenate([visible, hidden[pick]])
