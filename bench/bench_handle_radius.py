@@ -9,7 +9,8 @@ its end and from the head) is given its radial error, its distance from the hand
 the handle's radius (- inside). Reported: the median over the views of each view's median, for
 the reconstructed points Pr (the hidden side) and the visible ones. The fingers hold the handle
 there: bench_bag_plans.py shows that a hidden side a few millimetres inside stops the demo's task
-planning, and this is the same error seen without the robot. Several --weights compare models.
+planning; this is the decoder's error seen without the robot (it does not predict the held frames:
+docs/BENCHMARKS.md). Several --weights compare models.
 """
 
 from __future__ import annotations
