@@ -30,7 +30,7 @@ import torch
 from dmg_perception.completion import ShapeCompleter, settings_with
 from dmg_perception.exceptions import WeightsError
 from dmg_perception.geometry import chamfer
-from dmg_perception.views import HALF_PAPER, held_out_view, perfect_hidden_side
+from dmg_perception.views import HALF_PAPER, half_paper_target, held_out_view, perfect_hidden_side
 
 PERFECT_HIDDEN = "perfect hidden side (diagnostic)"
 TRUE_SAMPLES = "true surface samples only (diagnostic)"
@@ -132,7 +132,7 @@ def main() -> None:
     print("|---|---|---|" + "---|" * (len(columns) + bool(target)))
     for c in classes:
         d = " x ".join(f"{100 * x:.1f}" for x in dims[c])
-        t = f" | {1000 * np.min(HALF_PAPER * dims[c]):.2f} mm" if a.oracle else ""
+        t = f" | {1000 * half_paper_target(dims[c]):.2f} mm" if a.oracle else ""
         print(
             f"| {c} | {d} | {fmt(partial_rows[c], c)} | "
             + " | ".join(fmt(rows[v][c], c) for v in columns)

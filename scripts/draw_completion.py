@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from dmg_perception.completion import ShapeCompleter
 from dmg_perception.geometry import chamfer
-from dmg_perception.views import HALF_PAPER, held_out_view, perfect_hidden_side
+from dmg_perception.views import half_paper_target, held_out_view, perfect_hidden_side
 
 
 def scatter(ax, clouds, title: str) -> None:
@@ -82,7 +82,7 @@ def main() -> None:
     fig.savefig(out / "completion.png", dpi=90)
     plt.close(fig)
     mean = np.array([np.mean(errors[c], axis=0) for c in classes]) * 1000
-    target = [1000 * np.min(HALF_PAPER * np.mean(sizes[c], axis=0)) for c in classes]
+    target = [1000 * half_paper_target(np.mean(sizes[c], axis=0)) for c in classes]
     fig, ax = plt.subplots(figsize=(8, 3.8))
     w = 0.2
     bars = [

@@ -1,9 +1,8 @@
 """Partial views for training and benchmarks: what the gripper hides, and the perfect-prior diagnostic."""
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from dmg_perception.geometry import chamfer, pca_axes
+from dmg_perception.geometry import chamfer, nn_distances, pca_axes
 from dmg_perception.shapes import ycb_shape
 from dmg_perception.views import partial_view, perfect_hidden_side
 
@@ -30,6 +29,6 @@ def test_perfect_hidden_side_adds_only_true_points_away_from_the_view():
     perfect = perfect_hidden_side(view, 3000, truth, 0.003, rng)
     hidden = perfect[len(view) :]
     assert np.array_equal(perfect[: len(view)], view) and len(hidden) == 3000
-    assert cKDTree(truth).query(hidden)[0].max() == 0.0  # samples of the truth itself
-    assert cKDTree(view).query(hidden)[0].min() > 0.003
+    assert nn_distances(hidden, truth).max() == 0.0  # samples of the truth itself
+    assert nn_distances(hidden, view).min() > 0.003
     assert chamfer(perfect, truth) < 0.5 * chamfer(view, truth)

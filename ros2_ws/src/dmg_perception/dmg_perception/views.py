@@ -6,6 +6,7 @@ import numpy as np
 
 from dmg_perception.camera import Camera, depth_to_points
 from dmg_perception.exceptions import CloudError
+from dmg_perception.geometry import nn_distances
 from dmg_perception.render import kinect_noise, make_scene, render_depth
 from dmg_perception.shapes import Shape, random_shape
 
@@ -96,13 +97,16 @@ def held_out_view(
 HALF_PAPER = np.array([0.0039, 0.01, 0.039])
 
 
+def half_paper_target(dims: np.ndarray) -> float:
+    """The largest Chamfer distance (m) that meets HALF_PAPER for dimensions `dims` (largest first)."""
+    return float(np.min(HALF_PAPER * np.asarray(dims)))
+
+
 def perfect_hidden_side(
     visible: np.ndarray, n_hidden: int, truth: np.ndarray, gap: float, rng: np.random.Generator
 ) -> np.ndarray:
     """What a completion with a perfect prior would give, as a diagnostic: the visible side as it is,
     and `n_hidden` samples of the true surface (`truth`) farther than `gap` from it."""
-    from scipy.spatial import cKDTree
-
-    hidden = truth[cKDTree(visible).query(truth, k=1)[0] > gap]
+    hidden = truth[nn_distances(truth, visible) > gap]
     pick = rng.choice(len(hidden), min(n_hidden, len(hidden)), replace=False)
     return np.concatenate([visible, hidden[pick]])
