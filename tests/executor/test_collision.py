@@ -185,3 +185,17 @@ def test_moving_the_held_object_in_the_grip_moves_its_collisions():
     assert any("table" in a + b and "object" in a + b for a, b in checker.colliding_pairs(q))
     checker.set_object_pose(np.eye(4))
     assert not [p for p in checker.colliding_pairs(q) if "object" in p]
+
+
+def test_moving_sides_check_only_their_pairs(arms, q_table):
+    """With moving={"right"} the right gripper in the table is still found (and the held object in
+    it: the object is the holder's); with moving={"left"} neither is, though both are there.
+    Catches a moving-set that drops the pairs of the side that moves, or forgets the held object."""
+    cube = box_surface([-0.015, -0.015, -0.04], [0.015, 0.015, -0.01])
+    checker = SceneChecker(arms, cube, holder="right")
+    everything = checker.colliding_pairs(q_table)
+    assert checker.colliding_pairs(q_table, moving={"right"}) == everything
+    assert ("table_0", "object") in checker.colliding_pairs(q_table, moving={"right"})
+    assert checker.colliding_pairs(q_table, moving={"left"}) == []
+    assert checker.in_collision(q_table, moving={"right"}) and not checker.in_collision(q_table, moving={"left"})
+    assert checker.colliding_pairs(q_table) == everything  # each set of pairs is its own

@@ -197,3 +197,25 @@ def test_bad_paths_are_clear_errors(arms, q_ready):
         time_parametrize(q_ready[None], arms, v_scale=1.5)
     with pytest.raises(ExecutorError, match="NaN"):
         time_parametrize(np.full((2, 18), np.nan), arms)
+
+
+def test_a_corner_is_passed_at_rest_and_every_waypoint_on_the_way(arms, q_ready):
+    """A joint-space transit (straight, 21 waypoints) then a turn of about 70 degrees:
+    the trajectory stops at the corner, goes through every waypoint (those the straight line makes
+    redundant too) and stays within limits. Catches chaining pieces in the wrong place (the corner
+    missed, or passed at speed) and dropping waypoints that are not on the line."""
+    i, j = arms.arm("left").q_idx[:2]
+    path = np.repeat(q_ready[None], 31, axis=0)
+    path[:21, i] += np.linspace(0.0, 0.4, 21)
+    path[:21, j] += np.linspace(0.0, 0.08, 21)
+    path[21:, i] += 0.4 + np.linspace(0.0, 0.06, 11)[1:]  # (both joints keep going the same way:
+    path[21:, j] += 0.08 + np.linspace(0.0, 0.3, 11)[1:]  # PCHIP alone would not stop there)
+    traj = time_parametrize(path, arms, v_scale=0.5, a_scale=0.5)
+    assert check_trajectory(traj, arms) == []
+    t, Q, Qd, _ = traj.sample_rate(1000.0)
+    at_corner = int(np.argmin(np.linalg.norm(Q - path[20], axis=1)))
+    assert np.linalg.norm(Q[at_corner] - path[20]) < 1e-3
+    assert np.abs(Qd[at_corner]).max() < 0.05  # at rest there (1 ms samples: nearly 0)
+    assert 0.1 < t[at_corner] < traj.duration - 0.1
+    for q in path:  # the line's inner waypoints are on the trajectory as well
+        assert np.linalg.norm(Q - q, axis=1).min() < 2e-3

@@ -83,9 +83,9 @@ class SceneChecker:
         self.object_pairs: dict[str, int] = {}
         if points_tcp is not None:
             self._add_object(object_octree(points_tcp, self.resolution), arm.tcp_frame_id)
-        self.geom_data = pin.GeometryData(self.geom_model)
         self._always_allowed = frozenset(self.finger_pads(holder)) if self.object_pairs else frozenset()
-        self._inactive: frozenset[str] = frozenset()
+        self._datas: dict[tuple[frozenset[str], frozenset[str] | None], pin.GeometryData] = {}
+        self.geom_data = self._data(frozenset(), None)
 
     def set_object_pose(self, tcp_T_points: np.ndarray) -> None:
         """Move the held object within the holding gripper without rebuilding it: the points given to
@@ -116,7 +116,10 @@ class SceneChecker:
         )
 
     def colliding_pairs(
-        self, q: np.ndarray, allowed: set[str] | frozenset[str] = frozenset()
+        self,
+        q: np.ndarray,
+        allowed: set[str] | frozenset[str] = frozenset(),
+        moving: set[str] | frozenset[str] | None = None,
     ) -> list[tuple[str, str]]:
         """Names of all intersecting pairs at q.
 
@@ -124,46 +127,66 @@ class SceneChecker:
             q: full configuration (nq,) [rad, m].
             allowed: robot geometry object names that may touch the object (intended contacts,
                 e.g. finger_pads(pusher)); the holder's finger pads always may.
+            moving: check only the pairs with a geometry object of these sides (the held object
+                belongs to the holder): along a path on which the other side holds still, the
+                pairs without one cannot change from the path's first configuration. None: all.
 
         Returns:
             (name, name) per intersecting pair; the object is "object", the table "table_0".
         """
-        if not self._compute(q, allowed, stop_at_first=False):
-            return []  # (the loop below costs more than coal)
+        data = self._data(frozenset(allowed) | self._always_allowed, moving)
+        q = self.arms.check_q(q)
+        if not pin.computeCollisions(self.arms.model, self.data, self.geom_model, data, q, True):
+            return []  # (stopping at the first costs less; the names come from a second, full pass)
+        pin.computeCollisions(self.arms.model, self.data, self.geom_model, data, q, False)
         objects = self.geom_model.geometryObjects
         return [
             (objects[pair.first].name, objects[pair.second].name)
             for k, pair in enumerate(self.geom_model.collisionPairs)
-            if self.geom_data.activeCollisionPairs[k] and self.geom_data.collisionResults[k].isCollision()
+            if data.activeCollisionPairs[k] and data.collisionResults[k].isCollision()
         ]
 
-    def in_collision(self, q: np.ndarray, allowed: set[str] | frozenset[str] = frozenset()) -> bool:
+    def in_collision(
+        self,
+        q: np.ndarray,
+        allowed: set[str] | frozenset[str] = frozenset(),
+        moving: set[str] | frozenset[str] | None = None,
+    ) -> bool:
         """True when any pair but the allowed object contacts intersects at q (stops at the first)."""
-        return self._compute(q, allowed, stop_at_first=True)
-
-    def _compute(self, q: np.ndarray, allowed, stop_at_first: bool) -> bool:
-        """Activate the pairs for `allowed` and run coal on all active pairs."""
-        self._activate(frozenset(allowed) | self._always_allowed)
+        data = self._data(frozenset(allowed) | self._always_allowed, moving)
         q = self.arms.check_q(q)
-        return bool(
-            pin.computeCollisions(
-                self.arms.model, self.data, self.geom_model, self.geom_data, q, stop_at_first
-            )
-        )
+        return bool(pin.computeCollisions(self.arms.model, self.data, self.geom_model, data, q, True))
 
-    def _activate(self, allowed: frozenset[str]) -> None:
-        """Deactivate the object pairs of the allowed names (only when the set changes)."""
-        if allowed == self._inactive:
-            return
+    def _data(self, allowed: frozenset[str], moving) -> pin.GeometryData:
+        """The GeometryData whose active pairs are those checked for `allowed` and `moving` (one per
+        combination, made once: switching pairs on and off one by one costs more than a check)."""
+        key = (allowed, None if moving is None else frozenset(moving))
+        if key in self._datas:
+            return self._datas[key]
         unknown = allowed - {g.name for g in self.geom_model.geometryObjects}
         if unknown:
             raise ExecutorError(f"allowed names no geometry object of the robot: {sorted(unknown)}")
+        data = pin.GeometryData(self.geom_model)
         for name, k in self.object_pairs.items():
             if name in allowed:
-                self.geom_data.deactivateCollisionPair(k)
-            else:
-                self.geom_data.activateCollisionPair(k)
-        self._inactive = allowed
+                data.deactivateCollisionPair(k)
+        if key[1] is not None:
+            on_moving = self._geometries_of(key[1])
+            for k, pair in enumerate(self.geom_model.collisionPairs):
+                if pair.first not in on_moving and pair.second not in on_moving:
+                    data.deactivateCollisionPair(k)
+        self._datas[key] = data
+        return data
+
+    def _geometries_of(self, sides: frozenset[str]) -> set[int]:
+        """Indices of the geometry objects carried by the joints of these sides (the object by the holder's)."""
+        model = self.arms.model
+        joints = {
+            model.getJointId(name)
+            for side in sides
+            for name in (*self.arms.arm(side).joints, *self.arms.arm(side).finger_joints)
+        }
+        return {k for k, g in enumerate(self.geom_model.geometryObjects) if g.parentJoint in joints}
 
 
 def object_octree(points: np.ndarray, resolution: float = RESOLUTION) -> coal.OcTree:

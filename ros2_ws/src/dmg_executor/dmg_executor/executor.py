@@ -208,8 +208,14 @@ class Executor:
             return self.ik.solve_path(q, transit + waypoints)
 
     def _check_collisions(self, path: np.ndarray, allowed: frozenset[str]) -> None:
+        """CollisionError at the first colliding configuration: the first one with every pair, the
+        rest with the pairs of the sides that move along the path (the others cannot change)."""
+        moving = frozenset(
+            side for side in (self.holder, self.pusher)
+            if np.any(path[:, self.arms.arm(side).q_idx] != path[0, self.arms.arm(side).q_idx])
+        )  # fmt: skip
         for k, qk in enumerate(path):
-            pairs = self.checker.colliding_pairs(qk, allowed)
+            pairs = self.checker.colliding_pairs(qk, allowed, None if k == 0 else moving)
             if pairs:
                 raise CollisionError(pairs[0], waypoint=k)
 

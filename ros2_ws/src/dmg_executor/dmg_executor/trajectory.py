@@ -21,6 +21,11 @@ Choices, each measured on random and IK paths (see tests/executor/test_trajector
 
 Parametrise one straight motion at a time (approach, push, retreat): each phase starts and ends at
 rest anyway (contact is detected between phases), and a path through a corner turns it at speed.
+Within a path, the trajectory also comes to rest where the path turns by more than CORNER_ANGLE
+(the end of a joint-space transit, the lift before an approach): one toppra problem per piece, the
+pieces chained (Chain). Waypoints on a straight joint-space line between their neighbours (a
+transit's) shape nothing and are left out of toppra's problem. Both keep the gridpoints few (toppra's
+time grows with them; a corner taken at speed needs many).
 """
 
 from __future__ import annotations
@@ -43,6 +48,8 @@ LIMIT_MARGIN = 0.02  # the parametrisation plans at 98 % of each limit (a safety
 # ones); the same problem with s rescaled is conditioned differently and solves: try these scales.
 S_SCALES = (1.0, 0.5, 0.25, 0.125)
 REPEAT_TOL = 1e-9  # waypoints this close [s at full speed] are one waypoint
+CORNER_ANGLE = np.radians(20.0)  # the path stops where consecutive joint steps turn by more than this
+COLLINEAR_TOL = 1e-9  # [rad or m] a waypoint this close to the line between its neighbours is on it
 GRID_STEP = 0.01  # [s at full speed] largest spacing of toppra's gridpoints along s
 GRID_ERROR = 1e-4  # [rad] largest distance of the path from the chord between two gridpoints
 POSITION_TOL = 1e-6  # [rad or m] check_trajectory's tolerance on position limits (rounding)
@@ -150,22 +157,72 @@ def time_parametrize(
     ss = path_parameter(path_q, arms.velocity_limit)
     keep = np.concatenate([[True], np.diff(ss) > REPEAT_TOL])
     path_q, ss = path_q[keep], ss[keep]
+    keep = ~_on_line(path_q, ss)
+    path_q, ss = path_q[keep], ss[keep]
     if len(path_q) == 1:
         return Trajectory(path_q)
     vlim = (1.0 - LIMIT_MARGIN) * v_scale * arms.velocity_limit
     alim = (1.0 - LIMIT_MARGIN) * a_scale * arms.acceleration_limit
-    for scale in S_SCALES:
-        parametrized = _toppra(path_q, scale * ss, arms, vlim, alim, tcp_speed, scale)
-        if parametrized is not None:
-            return Trajectory(path_q, parametrized)
-    raise TrajectoryLimitError(f"toppra found no parametrisation of the {len(path_q)}-waypoint path")
+    pieces = []
+    stops = np.r_[0, _corners(path_q, arms), len(path_q) - 1]
+    for a, b in zip(stops[:-1], stops[1:], strict=True):
+        k = np.arange(a, b + 1)  # from one stop to the next, both included
+        for scale in S_SCALES:
+            parametrized = _toppra(path_q[k], scale * (ss[k] - ss[k[0]]), arms, vlim, alim, tcp_speed, scale)
+            if parametrized is not None:
+                pieces.append(parametrized)
+                break
+        else:
+            raise TrajectoryLimitError(f"toppra found no parametrisation of the {len(path_q)}-waypoint path")
+    return Trajectory(path_q, pieces[0] if len(pieces) == 1 else Chain(pieces))
+
+
+def _corners(path_q: np.ndarray, arms: DualArm) -> np.ndarray:
+    """Indices of the waypoints where the path turns by more than CORNER_ANGLE (in s, joint steps
+    over their velocity limits): the trajectory comes to rest there. Through a corner at speed the
+    path's curvature asks for many gridpoints and slows the motion anyway; a stop costs less."""
+    d = np.diff(path_q, axis=0) / arms.velocity_limit
+    n = d / np.linalg.norm(d, axis=1, keepdims=True)
+    return np.flatnonzero(np.sum(n[1:] * n[:-1], axis=1) < np.cos(CORNER_ANGLE)) + 1
+
+
+class Chain:
+    """Parametrised pieces one after the other, each from rest to rest: called like one of toppra's
+    (t, order) -> q, qd or qdd, with the pieces' durations added up."""
+
+    def __init__(self, pieces: list) -> None:
+        self.pieces = pieces
+        self.starts = np.concatenate([[0.0], np.cumsum([p.duration for p in pieces])])
+        self.duration = float(self.starts[-1])
+
+    def __call__(self, t, order: int = 0) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        which = np.clip(np.searchsorted(self.starts, t, side="right") - 1, 0, len(self.pieces) - 1)
+        out = None
+        for k in np.unique(which):
+            at, piece = which == k, self.pieces[k]
+            values = np.atleast_2d(piece(np.minimum(t[at] - self.starts[k], piece.duration), order))
+            out = np.empty((len(t), values.shape[1])) if out is None else out
+            out[at] = values
+        return out
+
+
+def _on_line(path_q: np.ndarray, ss: np.ndarray) -> np.ndarray:
+    """True for each waypoint inside a straight joint-space segment, where q(s) interpolated between
+    its two neighbours passes through it (a joint-space transit): it shapes nothing, toppra skips it."""
+    on = np.zeros(len(path_q), bool)
+    if len(path_q) > 2:
+        w = ((ss[1:-1] - ss[:-2]) / (ss[2:] - ss[:-2]))[:, None]
+        between = (1.0 - w) * path_q[:-2] + w * path_q[2:]
+        on[1:-1] = np.abs(path_q[1:-1] - between).max(axis=1) <= COLLINEAR_TOL
+    return on
 
 
 def _toppra(path_q: np.ndarray, ss: np.ndarray, arms: DualArm, vlim, alim, tcp_speed, scale: float):
     """TOPP-RA on the PCHIP path through path_q at path parameters ss (s scaled by `scale`), or None."""
     path = PchipPath(ss, path_q)
     constraints = [
-        PiecewiseAccelerationConstraint(alim),
+        _constraint(PiecewiseAccelerationConstraint, alim),
         _velocity_constraint(path, path_q, ss, arms, vlim, tcp_speed),
     ]
     gridpoints = _gridpoints(path, ss, GRID_STEP * scale)
@@ -218,9 +275,21 @@ def _gridpoints(path: PchipPath, ss: np.ndarray, grid_step: float) -> np.ndarray
     # |q''| is largest at one end of its piece (q'' is linear on each)
     curvature = np.maximum(np.abs(path(ss[:-1], 2)).max(axis=1), np.abs(path.left(ss[1:], 2)).max(axis=1))
     step = np.minimum(grid_step, np.sqrt(2.0 * GRID_ERROR / np.maximum(curvature, 1e-12)))
-    pieces = np.maximum(1, np.ceil(ds / step)).astype(int)
+    pieces = np.maximum(1 if len(ds) > 1 else 4, np.ceil(ds / step)).astype(int)  # (toppra fails on one stage)
     grid = [ss[k] + ds[k] * np.arange(n) / n for k, n in enumerate(pieces)]
     return np.concatenate([*grid, ss[-1:]])
+
+
+_CONSTRAINTS: dict = {}
+
+
+def _constraint(kind, limits: np.ndarray):
+    """toppra's constant joint constraint of this kind and these limits, made once (toppra checks
+    and formats the limits on every construction, which costs more than a short phase's solve)."""
+    key = (kind, limits.tobytes())
+    if key not in _CONSTRAINTS:
+        _CONSTRAINTS[key] = kind(limits)
+    return _CONSTRAINTS[key]
 
 
 def _velocity_constraint(
@@ -228,7 +297,7 @@ def _velocity_constraint(
 ):
     """Joint velocity limits, tightened along s where a tcp would move faster than tcp_speed."""
     if tcp_speed is None:
-        return toppra.constraint.JointVelocityConstraint(vlim)
+        return _constraint(toppra.constraint.JointVelocityConstraint, vlim)
     positions = np.hstack([[arms.tcp_pose(q, side)[:3, 3] for q in path_q] for side in SIDES])
     tcp_path = PchipInterpolator(ss, positions, axis=0)
 
