@@ -197,5 +197,6 @@ def test_moving_sides_check_only_their_pairs(arms, q_table):
     assert checker.colliding_pairs(q_table, moving={"right"}) == everything
     assert ("table_0", "object") in checker.colliding_pairs(q_table, moving={"right"})
     assert checker.colliding_pairs(q_table, moving={"left"}) == []
-    assert checker.in_collision(q_table, moving={"right"}) and not checker.in_collision(q_table, moving={"left"})
+    assert checker.in_collision(q_table, moving={"right"})
+    assert not checker.in_collision(q_table, moving={"left"})
     assert checker.colliding_pairs(q_table) == everything  # each set of pairs is its own

@@ -275,7 +275,8 @@ def _gridpoints(path: PchipPath, ss: np.ndarray, grid_step: float) -> np.ndarray
     # |q''| is largest at one end of its piece (q'' is linear on each)
     curvature = np.maximum(np.abs(path(ss[:-1], 2)).max(axis=1), np.abs(path.left(ss[1:], 2)).max(axis=1))
     step = np.minimum(grid_step, np.sqrt(2.0 * GRID_ERROR / np.maximum(curvature, 1e-12)))
-    pieces = np.maximum(1 if len(ds) > 1 else 4, np.ceil(ds / step)).astype(int)  # (toppra fails on one stage)
+    fewest = 1 if len(ds) > 1 else 4  # (toppra fails on a path of one stage)
+    pieces = np.maximum(fewest, np.ceil(ds / step)).astype(int)
     grid = [ss[k] + ds[k] * np.arange(n) / n for k, n in enumerate(pieces)]
     return np.concatenate([*grid, ss[-1:]])
 
