@@ -29,6 +29,19 @@ def estimate_normals(points: np.ndarray, k: int = 20) -> np.ndarray:
     return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
+def first_in_voxels(P: np.ndarray, v: float) -> np.ndarray:
+    """Sorted indices of the first point of P in each occupied cube of side v (the grid anchored at 0)."""
+    ijk = np.floor(P / v).astype(np.int64)
+    ijk -= ijk.min(axis=0)
+    dims = ijk.max(axis=0) + 1
+    if np.prod(dims.astype(float)) > 8e6:  # too many cells for a table: sort the cells' rows
+        return np.sort(np.unique(ijk, axis=0, return_index=True)[1])
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    first = np.full(int(np.prod(dims)), len(P), np.int64)
+    np.minimum.at(first, key, np.arange(len(P)))
+    return np.sort(first[first < len(P)])
+
+
 class ObjectCloud:
     """The object cloud Po in the object frame: points, outward normals, f, KD-tree, ray casting."""
 
@@ -91,16 +104,18 @@ class ObjectCloud:
                 "spacing: too large to ray-cast (is it in metres, and is it one object?)"
             )
         occ = np.zeros(shape, bool)
-        ijk = np.floor((P - self.grid_origin) / h).astype(int)
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                for dz in (-1, 0, 1):
-                    occ[ijk[:, 0] + dx, ijk[:, 1] + dy, ijk[:, 2] + dz] = True
+        ijk = np.floor((P - self.grid_origin) / h).astype(np.intp)
+        occ[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
+        for axis in range(3):  # dilated by one cell along each axis in turn: the 27-cell neighbourhood
+            grown = occ.copy()
+            lo_, hi_ = [slice(None)] * 3, [slice(None)] * 3
+            lo_[axis], hi_[axis] = slice(None, -1), slice(1, None)
+            grown[tuple(hi_)] |= occ[tuple(lo_)]
+            grown[tuple(lo_)] |= occ[tuple(hi_)]
+            occ = grown
         self.occupancy = occ
         # a sparser cloud for gripper collision checks (one point per 3 mm voxel)
-        v = max(0.003, self.spacing)
-        _, first = np.unique(np.floor(P / v).astype(np.int64), axis=0, return_index=True)
-        self.collision_points = P[np.sort(first)]
+        self.collision_points = P[first_in_voxels(P, max(0.003, self.spacing))]
 
     def __len__(self) -> int:
         return len(self.points)

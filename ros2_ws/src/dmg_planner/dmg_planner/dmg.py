@@ -364,11 +364,17 @@ class OnlineDMG:
         nodes = [starts[i] for i in ok]
         A, R = np.array([n.a for n in nodes]), np.array([n.r for n in nodes])
         c = self.cloud.points[np.asarray(pp)[ok]] - np.array([(n.p + n.p_opp) / 2 for n in nodes])
-        ang = 2 * np.pi * np.arange(self.params.n_theta) / self.params.n_theta
-        Z = np.cos(ang)[None, :, None] * R[:, None] + np.sin(ang)[None, :, None] * np.cross(A, R)[:, None]
-        free = self.gripper.pusher_can_reach(c[:, None], np.cross(A[:, None], Z), Z)  # (starts, angles)
+        # at angle theta the approach is z = cos r + sin (a x r) and x = a x z = cos (a x r) - sin r
+        cr, cs = np.sum(c * R, axis=1)[:, None], np.sum(c * np.cross(A, R), axis=1)[:, None]
+        cos, sin = self._cos_sin()
+        free = self.gripper.pusher_can_reach_at(cos * cs - sin * cr, cos * cr + sin * cs)  # (starts, angles)
         out[ok] = np.any(free & np.array([n.Theta for n in nodes]), axis=1)
         return out
+
+    def _cos_sin(self) -> tuple[np.ndarray, np.ndarray]:
+        """cos and sin of the Theta grid's angles, (1, n_theta) each."""
+        ang = 2 * np.pi * np.arange(self.params.n_theta) / self.params.n_theta
+        return np.cos(ang)[None], np.sin(ang)[None]
 
     def connect(self, pairs: list[tuple[int, int]], check_planar: bool = True) -> list[bool]:
         """Lines 18-30 of Algorithm 2 for pairs (na, nx): (4), Theta overlap, push points, (3), merge."""

@@ -87,10 +87,11 @@ class GripperModel:
         not beside the fingers (|c . x| < finger_width / 2 + margin) while behind their tips (c . z < margin).
         Any leading dimensions broadcast (points, axes or both): a bool array of their shape."""
         c = np.asarray(c, float)
-        return ~(
-            (np.abs(np.sum(c * x, axis=-1)) < self.finger_width / 2 + margin)
-            & (np.sum(c * z, axis=-1) < margin)
-        )
+        return self.pusher_can_reach_at(np.sum(c * x, axis=-1), np.sum(c * z, axis=-1), margin)
+
+    def pusher_can_reach_at(self, cx, cz, margin: float = PUSHER_MARGIN):
+        """pusher_can_reach from the projections cx = c . x and cz = c . z of c on the gripper's axes."""
+        return ~((np.abs(cx) < self.finger_width / 2 + margin) & (cz < margin))
 
     @property
     def palm_clearance(self) -> float:
@@ -119,27 +120,43 @@ class GripperModel:
         """
         m = len(p)
         step = 2 * np.pi / n_theta
-        d = P[None, :, :] - p[:, None, :]  # (m, N, 3)
-        y = np.einsum("mnk,mk->mn", d, a)
-        u = np.einsum("mnk,mk->mn", d, r)
-        v = np.einsum("mnk,mk->mn", d, np.cross(a, r))
-        rho = np.hypot(u, v)
+        B = np.concatenate([a, r, np.cross(a, r)])  # (3m, 3): the rows a_i, r_i, (a x r)_i
+        Q = B @ P.T  # one matrix product, each row contiguous: (3m, N)
+        Q -= np.sum(np.tile(p, (3, 1)) * B, axis=1)[:, None]
+        y, u, v = Q[:m], Q[m : 2 * m], Q[2 * m :]  # (m, N) each: coordinates of P - p_i
+        rho = np.sqrt(u * u + v * v)
         c, fl = self.palm_clearance, self.finger_length
         eps, fd = self.contact_tol, self.finger_depth
         w = np.asarray(width, float)[:, None]
         palm = (rho > c) & (np.abs(y - w / 2) < self.palm_depth / 2)
         slab = ((y < -eps) & (y > -fd)) | ((y > w + eps) & (y < w + fd))
         finger = slab & (rho <= np.hypot(fl, self.finger_width / 2))
-        rp, rf = np.maximum(rho[palm], 1e-12), np.maximum(rho[finger], 1e-12)
+        row_p, col_p = np.nonzero(palm)
+        row_f, col_f = np.nonzero(finger)
+        rp, rf = np.maximum(rho[row_p, col_p], 1e-12), np.maximum(rho[row_f, col_f], 1e-12)
         beta = np.r_[
             np.minimum(np.arccos(np.clip(c / rp, -1, 1)), np.arcsin(np.clip(self.palm_width / 2 / rp, 0, 1))),
             np.arcsin(np.clip(self.finger_width / 2 / rf, 0, 1)),
         ]
-        row = np.r_[np.nonzero(palm)[0], np.nonzero(finger)[0]]
-        centre = np.r_[np.arctan2(v[palm], u[palm]), np.arctan2(v[finger], u[finger])] + np.pi
+        row, col = np.r_[row_p, row_f], np.r_[col_p, col_f]
         free = np.ones((m, n_theta), bool)
         if len(beta) == 0:
             return free
+        centre = np.arctan2(v[row, col], u[row, col]) + np.pi
+        k_lo = np.ceil((centre - beta) / step - 1e-9).astype(np.intp)
+        k_hi = np.floor((centre + beta) / step + 1e-9).astype(np.intp)
+        keep = k_hi >= k_lo
+        row, k_lo, k_hi = row[keep], k_lo[keep], k_hi[keep]
+        wide = np.bincount(row[k_hi - k_lo + 1 >= n_theta], minlength=m)
+        full = wide >= self.min_hits
+        shift = np.floor_divide(k_lo, n_theta) * n_theta
+        k_lo, k_hi = k_lo - shift, np.minimum(k_hi - shift, 2 * n_theta - 1)
+        L = 2 * n_theta + 1  # one difference array per contact, as one flat bincount
+        diff = np.bincount(row * L + k_lo, minlength=m * L) - np.bincount(row * L + k_hi + 1, minlength=m * L)
+        blocked = np.cumsum(diff.reshape(m, L), axis=1)[:, : 2 * n_theta]
+        free = (blocked[:, :n_theta] + blocked[:, n_theta:]) < self.min_hits
+        free[full] = False
+        return free
         k_lo = np.ceil((centre - beta) / step - 1e-9).astype(int)
         k_hi = np.floor((centre + beta) / step + 1e-9).astype(int)
         keep = k_hi >= k_lo
