@@ -2,12 +2,15 @@
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from dmg_perception.cloud_io import PLY_FIELDS, read_cloud, read_ply, write_completed_ply
 from dmg_perception.complete_cli import main
 from dmg_perception.exceptions import CloudError
 from dmg_perception.shapes import ycb_shape
 from dmg_perception.views import partial_view
+
+from .helpers import surface_distance
 
 
 @pytest.fixture(scope="module")
@@ -18,6 +21,8 @@ def spoon_view(tmp_path_factory):
 
 
 def test_completes_to_ply_and_png(spoon_view, tmp_path, capsys):
+    """Planted bugs caught: Pr left out of the PLY (the certainty check held on no points), Pr
+    shifted 1 cm across the spoon or 6 mm through it."""
     out, png = tmp_path / "spoon.ply", tmp_path / "spoon.png"
     assert (
         main(
@@ -39,7 +44,15 @@ def test_completes_to_ply_and_png(spoon_view, tmp_path, capsys):
     data = read_ply(out)
     assert data.shape[1] == len(PLY_FIELDS)
     n_visible = int(np.sum(data[:, 6] == np.float32(0.9)))  # Pv resampled first, then Pr
-    assert n_visible >= len(np.load(spoon_view)) and np.all(data[n_visible:, 6] == np.float32(0.5))
+    n_reconstructed = len(data) - n_visible
+    assert n_visible >= len(np.load(spoon_view)) and n_reconstructed > 1000
+    assert np.all(data[n_visible:, 6] == np.float32(0.5))
+    # the view is in the spoon's frame: Pr lies on the true spoon and Po covers it (90th percentiles
+    # measured 2.5 and 2.1 mm; Pr 1 cm off across the spoon, or 6 mm through it: 6.4 and 6.0 mm)
+    spoon = ycb_shape("spoon")
+    assert np.percentile(surface_distance(spoon.mesh(), data[n_visible:, :3]), 90) < 0.004
+    truth, _ = spoon.sample_surface(20000, rng=0)
+    assert np.percentile(cKDTree(data[:, :3]).query(truth)[0], 90) < 0.003
     assert np.allclose(np.linalg.norm(data[:, 3:6], axis=1), 1, atol=1e-4)
     assert png.stat().st_size > 10000
     assert "reconstructed" in capsys.readouterr().out
