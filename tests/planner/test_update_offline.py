@@ -45,15 +45,22 @@ def test_update_keeps_what_the_new_cloud_confirms_and_drops_the_rest():
 
 
 def test_offline_dmg_plans_on_the_whole_graph():
+    """Planted bugs caught: another seed resolution than 13 mm (10 mm: 72 cells a face), the plan's
+    rotations dropped (the gripper in the box, err_o 54 %), Theta ignored when choosing the path's angles (collisions)."""
     cloud = box_cloud(6000)
     gripper = GripperModel.from_config()
     off = OfflineDMG.build(cloud, gripper, DMGParams())
     s = off.stats()
-    # 13 mm cells on the two 89 x 73 mm faces across 30 mm, and nothing on the faces too wide to grasp
-    assert 60 <= s["nodes"] <= 300 and s["components"] >= 2
+    # 13 mm cells on the two 89 x 73 mm faces across 30 mm (8 x 6 = 48 cells each, a few of them two
+    # nodes where Theta splits in two runs; measured 55 and 51), nothing on the faces too wide to grasp
     assert all(abs(abs(n.a[1]) - 1) < 0.05 for n in off.nodes)
+    per_face = [sum(np.sign(n.a[1]) == side for n in off.nodes) for side in (1, -1)]
+    assert all(44 <= k <= 60 for k in per_face), per_face
+    assert s["components"] >= 2
     res = off.plan_offline(GI, GD)
     assert res.success, res.message
     rr = replay(cloud, gripper, GI, GD, res.motions)
+    assert rr.valid, rr.problems  # every grasp on the way on the box, in range and free of it
     assert rr.err_p_cm < 1.0  # the goal is the nearest node: bounded by the seed resolution
+    assert rr.err_o_percent < 1.0  # measured 0.0: the desired orientation, turned by 90 degrees
     assert all((a, b) in off.edges for a, b in zip(res.path.nodes[:-1], res.path.nodes[1:], strict=True))
