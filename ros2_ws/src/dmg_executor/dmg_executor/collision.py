@@ -211,3 +211,83 @@ def object_octree(points: np.ndarray, resolution: float = RESOLUTION) -> coal.Oc
     filled = binary_fill_holes(grid)
     centres = origin + (np.argwhere(filled) + 0.5) * resolution
     return coal.makeOctree(centres, resolution)
+
+
+class HandScreen:
+    """One arm's hand (its last link, gripper and fingers, rigid with its tcp at the fingers' opening
+    in q) placed at tcp poses alone, against everything that holds still while that arm moves: the
+    table, the body, the other arm and the held object, where they are at q.
+
+    The same pairs as the SceneChecker's; no IK, so it costs a few microseconds a pose. A hand that
+    collides at a tcp target collides in any configuration that reaches it, so a Cartesian path can
+    be screened before its IK is solved (the full check still follows on the configurations).
+    """
+
+    def __init__(self, checker: SceneChecker, side: str, q: np.ndarray) -> None:
+        arms, geom = checker.arms, checker.geom_model
+        arm = arms.arm(side)
+        model = arms.model
+        hand_joints = {model.getJointId(n) for n in (arm.joints[-1], *arm.finger_joints)}
+        arm_joints = hand_joints | {model.getJointId(n) for n in arm.joints}
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, arms.check_q(q))
+        geom_data = pin.GeometryData(geom)
+        pin.updateGeometryPlacements(model, data, geom, geom_data)
+        world_T_tcp = data.oMf[arm.tcp_frame_id]
+        self.model = pin.Model()
+        hand_joint = self.model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "hand")
+        self.data = self.model.createData()
+        self.geom_model = pin.GeometryModel()
+        hand, still = {}, {}
+        for k, g in enumerate(geom.geometryObjects):
+            if g.parentJoint in hand_joints:
+                placement = world_T_tcp.inverse() * geom_data.oMg[k]
+                hand[k] = self.geom_model.addGeometryObject(
+                    pin.GeometryObject(g.name, hand_joint, placement, g.geometry)
+                )
+            elif g.parentJoint not in arm_joints:
+                still[k] = self.geom_model.addGeometryObject(
+                    pin.GeometryObject(g.name, 0, geom_data.oMg[k], g.geometry)
+                )
+        self.object_pairs: dict[str, int] = {}
+        for pair in geom.collisionPairs:
+            a, b = sorted((pair.first, pair.second), key=lambda k: k not in hand)
+            if a in hand and b in still:
+                if geom.geometryObjects[b].name == OBJECT:
+                    self.object_pairs[geom.geometryObjects[a].name] = len(self.geom_model.collisionPairs)
+                self.geom_model.addCollisionPair(pin.CollisionPair(hand[a], still[b]))
+        object_index = next((k for k, g in enumerate(geom.geometryObjects) if g.name == OBJECT), None)
+        self._object = still.get(object_index)
+        self._datas: dict[frozenset[str], pin.GeometryData] = {}
+
+    def set_object_pose(self, world_T_points: np.ndarray) -> None:
+        """Place the held object's points (those given to SceneChecker.set_object) at world_T_points."""
+        if self._object is not None:
+            self.geom_model.geometryObjects[self._object].placement = pin.SE3(
+                np.asarray(world_T_points, float)
+            )
+
+    def first_collision(
+        self, world_T_tcps: list[np.ndarray], allowed: frozenset[str] = frozenset()
+    ) -> tuple[int, tuple[str, str]] | None:
+        """(index of the first pose, the pair) at which the hand collides, or None.
+
+        Args:
+            world_T_tcps: tcp poses (4x4) of the hand.
+            allowed: hand geometry names that may touch the object (the pads at contact).
+        """
+        data = self._datas.get(allowed)
+        if data is None:
+            data = self._datas[allowed] = pin.GeometryData(self.geom_model)
+            for name, k in self.object_pairs.items():
+                if name in allowed:
+                    data.deactivateCollisionPair(k)
+        for i, T in enumerate(world_T_tcps):
+            q = pin.SE3ToXYZQUAT(pin.SE3(T))
+            if pin.computeCollisions(self.model, self.data, self.geom_model, data, q, True):
+                pin.computeCollisions(self.model, self.data, self.geom_model, data, q, False)
+                for k, pair in enumerate(self.geom_model.collisionPairs):
+                    if data.activeCollisionPairs[k] and data.collisionResults[k].isCollision():
+                        objects = self.geom_model.geometryObjects
+                        return i, (objects[pair.first].name, objects[pair.second].name)
+        return None

@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from dmg_executor.arms import DualArm
-from dmg_executor.collision import SceneChecker
+from dmg_executor.collision import HandScreen, SceneChecker
 from dmg_executor.exceptions import CollisionError, ExecutorError, PushPlanningError
 from dmg_executor.ik import DualArmIK
 from dmg_executor.push import (
@@ -130,6 +130,12 @@ class Executor:
         world_T_O0 = world_T_O
         self.checker.set_object(cloud.points, self.holder)  # in O; placed at each grasp below
         for p in pushes:
+            self.checker.set_object_pose(np.linalg.inv(O_T_tcp(p.before)))
+            pairs = self.checker.colliding_pairs(q)
+            if pairs:
+                raise PushPlanningError(
+                    p.index, "approach", f"at the start of the motion {pairs[0][0]} and {pairs[0][1]} collide"
+                )
             planned = self._plan_push(q, world_T_O, p, cloud)
             phases += planned
             q = planned[-1].path[-1]
@@ -140,17 +146,32 @@ class Executor:
         self, q: np.ndarray, world_T_O: np.ndarray, p: Push, cloud: ObjectCloud
     ) -> list[PhasePlan]:
         """The phases of one push, trying its contacts, then (rotations) the holder turning or the pusher
-        turning the object, then the pusher orientations, in turn."""
+        turning the object, then the pusher orientations, in turn: first with a joint-space transit to
+        each approach, then, if none worked, with a Cartesian one (slower to solve, seldom needed).
+
+        Cheap checks go first: the pusher's hand alone at every tcp target (HandScreen), and, for the
+        holder turning, whether its turn has an IK path at all (it does not depend on the pusher)."""
         tried: list[PushPlanningError] = []
         modes = [True] if p.type == MotionType.TRANSLATION else [True, False]
-        for c, turn_holder in itertools.product([p, *p.alternatives], modes):
+        screen = HandScreen(self.checker, self.pusher, q)
+        world_T_H = self.arms.tcp_pose(q, self.holder)
+        if p.type == MotionType.ROTATION:
+            turn = phase_targets(p, world_T_O, np.eye(3), 1, self.pusher, self.holder, self.settings)
+            try:
+                self.ik.solve_path(q, turn[Phase.PUSH])
+            except ExecutorError as e:
+                tried.append(PushPlanningError(p.index, Phase.PUSH.value, f"(the holder turning) {e}"))
+                modes = [False]
+        for cartesian, c, turn_holder in itertools.product((False, True), [p, *p.alternatives], modes):
             face = -world_T_O[:3, :3] @ c.normal_O  # the pressing face lies flat on the surface
             for R, side in pusher_orientations(face, DOWN):
                 targets = phase_targets(
                     c, world_T_O, R, side, self.pusher, self.holder, self.settings, turn_holder
                 )
+                holder_turns = turn_holder and c.type == MotionType.ROTATION
                 try:
-                    return self._solve_phases(q, c, targets, cloud)
+                    self._screen(screen, world_T_H, c, targets, holder_turns)
+                    return self._solve_phases(q, c, targets, cloud, cartesian)
                 except PushPlanningError as e:
                     tried.append(e)
         if not tried:
@@ -161,7 +182,30 @@ class Executor:
             p.index, best.phase, f"{len(tried)} contacts and pusher orientations tried: {reasons}"
         )
 
-    def _solve_phases(self, q: np.ndarray, p: Push, targets: dict, cloud: ObjectCloud) -> list[PhasePlan]:
+    def _screen(
+        self, screen: HandScreen, world_T_H: np.ndarray, p: Push, targets: dict, holder_turns: bool
+    ) -> None:
+        """PushPlanningError when the pusher's hand alone, at a phase's tcp targets, collides with what
+        holds still (HandScreen): the same object poses and allowed contacts as _solve_phases, and
+        only the phases before the holder moves (a rotation turning the holder: approach and contact)."""
+        for phase, waypoints in targets.items():
+            if holder_turns and phase not in (Phase.APPROACH, Phase.CONTACT):
+                return
+            allowed = frozenset() if phase in (Phase.APPROACH, Phase.RETREAT) else self.pusher_pads
+            if phase in (Phase.APPROACH, Phase.RELEASE):
+                G = p.before if phase == Phase.APPROACH else p.after
+                screen.set_object_pose(world_T_H @ np.linalg.inv(O_T_tcp(G)))
+            hit = screen.first_collision([w[self.pusher] for w in waypoints if self.pusher in w], allowed)
+            if hit is not None:
+                raise PushPlanningError(
+                    p.index,
+                    phase.value,
+                    f"the hand at target {hit[0]}: collision between {hit[1][0]} and {hit[1][1]}",
+                )
+
+    def _solve_phases(
+        self, q: np.ndarray, p: Push, targets: dict, cloud: ObjectCloud, cartesian: bool = False
+    ) -> list[PhasePlan]:
         """IK and collision checks of every phase (the object where the plan has it in the holder:
         before the push until contact, after it from the release on), then their trajectories (only
         once every phase passed: a failing orientation costs no time parametrisation)."""
@@ -173,7 +217,7 @@ class Executor:
                 self.checker.set_object_pose(np.linalg.inv(O_T_tcp(G)))
             try:
                 path = (
-                    self._approach(q, waypoints, allowed)
+                    self._approach(q, waypoints, allowed, cartesian)
                     if phase == Phase.APPROACH
                     else self.ik.solve_path(q, waypoints)
                 )
@@ -194,18 +238,19 @@ class Executor:
             out.append(PhasePlan(p.index, phase, path, traj, allowed, grasp))
         return out
 
-    def _approach(self, q: np.ndarray, waypoints: list[dict], allowed: frozenset[str]) -> np.ndarray:
+    def _approach(
+        self, q: np.ndarray, waypoints: list[dict], allowed: frozenset[str], cartesian: bool
+    ) -> np.ndarray:
         """The approach from q: a joint-space transit to the (lifted) first waypoint, collision-checked
-        along the way, then the Cartesian waypoints; if that fails, a Cartesian transit instead."""
-        try:
-            q_first = self.ik.solve(q, waypoints[0])
-            transit = _transit(q, q_first)
-            self._check_collisions(transit, allowed)
-            return np.r_[transit, self.ik.solve_path(q_first, waypoints[1:])]
-        except ExecutorError:
+        along the way, then the Cartesian waypoints; with `cartesian`, a Cartesian transit instead."""
+        if cartesian:
             start = self.arms.tcp_pose(q, self.pusher)
             transit = [{self.pusher: T} for T in _cartesian(start, waypoints[0][self.pusher])]
             return self.ik.solve_path(q, transit + waypoints)
+        q_first = self.ik.solve(q, waypoints[0])
+        transit = _transit(q, q_first)
+        self._check_collisions(transit, allowed)
+        return np.r_[transit, self.ik.solve_path(q_first, waypoints[1:])]
 
     def _check_collisions(self, path: np.ndarray, allowed: frozenset[str]) -> None:
         """CollisionError at the first colliding configuration: the first one with every pair, the

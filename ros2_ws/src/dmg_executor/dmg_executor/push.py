@@ -66,8 +66,10 @@ class PushSettings:
     release: float = 0.012  # back-off after the push
     pad_offset: float = 0.006  # the contact lies this far from the fingertip along the pad (towards the palm)
     lift: float = 0.08  # the approach starts (and the retreat ends) this far back along the pusher's z axis
-    step: float = 0.002  # Cartesian waypoint spacing
-    angle_step: float = np.radians(2.0)  # rotation waypoint spacing
+    step: float = 0.004  # Cartesian waypoint spacing near the object (IK per waypoint; in between,
+    # the joint-space interpolation stays within microns of the straight line)
+    far_step: float = 0.008  # waypoint spacing of the lifts, away from the object
+    angle_step: float = np.radians(3.0)  # rotation waypoint spacing
     lever_min: float = 0.025  # a rotation's contact lies at least this far from the grasp line
     lever_max: float = 0.07
     normal_min: float = 0.5  # a rotation's contact normal opposes its push direction at least this well
@@ -278,7 +280,7 @@ def phase_targets(
 
     far, near, touch = c + s.standoff * n, c + s.clearance * n, c - s.preload * n
     lift = -s.lift * R_pusher[:, 2]  # back along the pusher's own approach axis
-    approach = [far + lift] + _line(far + lift, far, 4 * s.step) + _line(far, near, s.step)
+    approach = [far + lift] + _line(far + lift, far, s.far_step) + _line(far, near, s.step)
     phases = {Phase.APPROACH: [at(x) for x in approach]}
     phases[Phase.CONTACT] = [at(x) for x in _line(near, touch, s.step)]
     if p.type == MotionType.TRANSLATION:
@@ -301,6 +303,6 @@ def phase_targets(
     away = back + (s.standoff - s.release) * n
     phases[Phase.RELEASE] = [at(x) for x in _line(end, back, s.step)]
     phases[Phase.RETREAT] = [
-        at(x) for x in _line(back, away, 4 * s.step) + _line(away, away + lift, 4 * s.step)
+        at(x) for x in _line(back, away, s.far_step) + _line(away, away + lift, s.far_step)
     ]
     return phases
