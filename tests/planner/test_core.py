@@ -230,19 +230,42 @@ def test_ply_without_normals_gets_outward_normals(tmp_path):
     assert np.allclose(cloud.f, 1.0)
 
 
-def test_theta_agrees_with_the_exact_box_test(box, gripper):
+def points_in_yumi_gripper(P: np.ndarray, g1: np.ndarray, R: np.ndarray, w: float) -> int:
+    """How many of P lie in the YuMi gripper at finger-1 contact g1, axes R (x, y = grasp line, z = approach),
+    opening w: the boxes of robots/yumi/config/gripper.yaml written out here with their numbers (fingers
+    22 mm wide, 8 mm deep, 40 mm long; the palm 69 x 83 mm from 40 - 2 mm behind the tips; 2 mm of
+    contact tolerance), so that a wrong size inside GripperModel cannot agree with itself."""
+    x, y, z = ((P - g1) @ R).T
+    finger = (np.abs(x) < 0.011) & (z > -0.040) & (z < 0)
+    pads = finger & (((y < -0.002) & (y > -0.008)) | ((y > w + 0.002) & (y < w + 0.008)))
+    palm = (np.abs(x) < 0.0345) & (np.abs(y - w / 2) < 0.0415) & (z < -0.038)
+    return int(np.count_nonzero(pads | palm))
+
+
+def test_theta_agrees_with_the_gripper_boxes_written_out(box, gripper):
+    """Theta (closed form, all angles at once) against point-in-box tests of the gripper's own sizes.
+
+    Planted bugs caught (which the old comparison with GripperModel.collisions, sharing every size and
+    palm_clearance with free_angles, let pass): palm_clearance = finger_length + palm_margin; the
+    palm's width and depth swapped; an angle off by one bin."""
     rng = np.random.default_rng(0)
     idx = rng.integers(len(box), size=12)
     p, a = box.points[idx], -box.normals[idx]
-    r, w = reference_direction(a), rng.uniform(0.01, 0.07, 12)
+    # six openings as wide as the box across the contact (the other finger on the opposite face), six
+    # anywhere in 10 to 70 mm (the fingers through the box)
+    across = np.asarray(BOX)[np.argmax(np.abs(a), axis=1)] + rng.uniform(0, 0.002, 12)
+    r, w = reference_direction(a), np.where(np.arange(12) < 6, across, rng.uniform(0.01, 0.07, 12))
     free = gripper.free_angles_many(box.collision_points, p, a, r, w, 36)
-    assert 0 < free.sum() < free.size
+    assert 0.2 < free[:6].mean() < 0.8 and free[6:].any()
     for i in range(12):
         for k in range(36):
             th = np.radians(10 * k)
             z = np.cos(th) * r[i] + np.sin(th) * np.cross(a[i], r[i])
-            hits = gripper.collisions(box.collision_points, p[i], np.c_[np.cross(a[i], z), a[i], z], w[i])
-            assert free[i, k] == (hits == 0)
+            R = np.c_[np.cross(a[i], z), a[i], z]
+            assert free[i, k] == (points_in_yumi_gripper(box.collision_points, p[i], R, w[i]) == 0), (i, k)
+            assert gripper.collisions(box.collision_points, p[i], R, w[i]) == points_in_yumi_gripper(
+                box.collision_points, p[i], R, w[i]
+            )
 
 
 def test_degenerate_and_oversized_clouds_are_rejected():
