@@ -285,12 +285,44 @@ def test_table_top_is_under_the_body(model, models):
     assert 0.6 < body[2, 3] < 0.9  # a table of ordinary height
 
 
-def test_gripper_config_agrees_with_the_urdf(model):
+def urdf_box(root: ET.Element, link: str) -> tuple[float, float, float]:
+    """The size of a link's collision box in the URDF."""
+    box = root.find(f"./link[@name='{link}']/collision/geometry/box")
+    return tuple(float(v) for v in box.get("size").split())
+
+
+def urdf_origin(root: ET.Element, tag: str, name: str, under: str = "") -> np.ndarray:
+    """xyz of a joint's origin (tag 'joint') or of a link's collision origin (tag 'link', under 'collision/')."""
+    return np.array(
+        [float(v) for v in root.find(f"./{tag}[@name='{name}']/{under}origin").get("xyz").split()]
+    )
+
+
+@pytest.mark.parametrize("s", ["r", "l"])
+def test_gripper_config_agrees_with_the_urdf(model, s):
+    """gripper.yaml (what the planner's and the executor's gripper models are built from) against the
+    URDF's boxes. Planted bugs caught: a finger width, pad depth or palm size in the config that is not
+    the URDF's (the old test only checked they were positive), the palm's width and depth swapped."""
     g = yd.load_config("gripper")
-    for key in ("finger_length", "finger_width", "finger_depth", "max_opening"):
-        assert g[key] > 0
-    i = model.idx_qs[model.getJointId("gripper_r_joint")]
+    root = ET.parse(ROOT / "robots" / "yumi" / "urdf" / "yumi.urdf").getroot()
+    pad, palm = urdf_box(root, f"gripper_{s}_finger_r"), urdf_box(root, f"gripper_{s}_base")
+    assert urdf_box(root, f"gripper_{s}_finger_l") == pad
+    assert (g["finger_width"], g["finger_depth"]) == pytest.approx(
+        pad[:2]
+    )  # across the grasp plane, along the line
+    assert (g["palm_width"], g["palm_depth"], g["palm_height"]) == pytest.approx(palm)
+    # the fingers slide on the palm's face; the contact is 52.3 mm out on the pad, whose box is 54 mm
+    # long: the executor's pad length (fingertip_to_palm; its 1.7 mm past the contact is a labelled
+    # deviation of dmg_executor.world), and the planner's usable finger length is shorter than both
+    slide = urdf_origin(root, "joint", f"gripper_{s}_joint")
+    palm_face = urdf_origin(root, "link", f"gripper_{s}_base", "collision/")[2] + palm[2] / 2
+    assert slide[2] == pytest.approx(palm_face)
+    tip = urdf_origin(root, "joint", f"gripper_{s}_finger_r_tip_joint")[2]
+    assert g["fingertip_to_palm"] == pytest.approx(pad[2]) and 0 <= pad[2] - tip < 0.002
+    assert 0 < g["finger_length"] < tip
+    i = model.idx_qs[model.getJointId(f"gripper_{s}_joint")]
     assert model.upperPositionLimit[i] == pytest.approx(g["stroke_per_finger"])
+    assert 0 < g["min_opening"] < 2 * g["stroke_per_finger"] <= g["max_opening"]
 
 
 def test_bad_input_is_refused(model):

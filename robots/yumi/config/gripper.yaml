@@ -9,5 +9,5 @@ max_opening: 0.070     # widest grasp the planner accepts (the 2018 DMG's limit;
 min_opening: 0.002     # narrowest grasp: the fingers must not touch each other
 palm_width: 0.069      # gripper base across x
 palm_depth: 0.083      # gripper base along y
-palm_height: 0.093     # gripper base along z (approach)
-fingertip_to_palm: 0.054  # distance from the fingertip contact to the palm face, along z
+palm_height: 0.0837    # gripper base along z (approach), the URDF's box (FACTS.md's 93 mm is a bounding box, approx)
+fingertip_to_palm: 0.054  # pad length back from the fingertip contact, along -z (the URDF's pad box; the contact is 52.3 mm from the palm face)
