@@ -7,7 +7,7 @@ import pytest
 
 import yumi_description as yd
 from dmg_executor.arms import FACING, DualArm
-from dmg_executor.collision import SceneChecker, object_octree
+from dmg_executor.collision import HandScreen, SceneChecker, object_octree
 from dmg_executor.exceptions import ExecutorError
 from dmg_executor.ik import DualArmIK
 
@@ -200,3 +200,28 @@ def test_moving_sides_check_only_their_pairs(arms, q_table):
     assert checker.in_collision(q_table, moving={"right"})
     assert not checker.in_collision(q_table, moving={"left"})
     assert checker.colliding_pairs(q_table) == everything  # each set of pairs is its own
+
+
+def test_hand_screen_agrees_with_the_full_check_at_the_hands_pose(arms, q_hold):
+    """The left hand alone, at the left tcp pose of q_hold, against the bar held by the right gripper:
+    the same pairs as the full check where the bar reaches 10 mm past the fingertips, none where it
+    ends 10 mm short, none with the pads allowed; moved 5 cm back along its approach axis, free.
+    Catches a hand placed at the wrong offset from its tcp, a missing object, a wrong allowed set."""
+    world_T_left = arms.tcp_pose(q_hold, "left")
+    for beyond, expected in ((0.010, True), (-0.010, False)):
+        checker = SceneChecker(arms, bar_to_the_left_tips(arms, q_hold, beyond=beyond), holder="right")
+        screen = HandScreen(checker, "left", q_hold)
+        hit = screen.first_collision([world_T_left])
+        assert (hit is not None) == expected
+        if expected:
+            assert hit[0] == 0 and hit[1] in checker.colliding_pairs(q_hold)
+            pads = frozenset(checker.finger_pads("left"))
+            assert screen.first_collision([world_T_left], allowed=pads) is None
+            back = world_T_left.copy()
+            back[:3, 3] -= 0.05 * world_T_left[:3, 2]
+            assert screen.first_collision([back, world_T_left]) == (1, hit[1])
+            # the object lifted 20 cm (out of the hand's reach) frees the hand
+            away = np.eye(4)
+            away[:3, 3] = [0.0, 0.0, 0.2]
+            screen.set_object_pose(away @ arms.tcp_pose(q_hold, "right"))
+            assert screen.first_collision([world_T_left]) is None

@@ -256,6 +256,8 @@ class HandScreen:
                 if geom.geometryObjects[b].name == OBJECT:
                     self.object_pairs[geom.geometryObjects[a].name] = len(self.geom_model.collisionPairs)
                 self.geom_model.addCollisionPair(pin.CollisionPair(hand[a], still[b]))
+        self._checker, self._still, self.q = checker, still, np.array(q, float)
+        self._still_data = pin.GeometryData(geom)
         object_index = next((k for k, g in enumerate(geom.geometryObjects) if g.name == OBJECT), None)
         self._object = still.get(object_index)
         self._datas: dict[frozenset[str], pin.GeometryData] = {}
@@ -266,6 +268,13 @@ class HandScreen:
             self.geom_model.geometryObjects[self._object].placement = pin.SE3(
                 np.asarray(world_T_points, float)
             )
+
+    def place_still(self, q: np.ndarray) -> None:
+        """Put what holds still (the other arm, the held object on it) where it is at q."""
+        c = self._checker
+        pin.updateGeometryPlacements(c.arms.model, c.data, c.geom_model, self._still_data, c.arms.check_q(q))
+        for k, j in self._still.items():
+            self.geom_model.geometryObjects[j].placement = self._still_data.oMg[k]
 
     def first_collision(
         self, world_T_tcps: list[np.ndarray], allowed: frozenset[str] = frozenset()

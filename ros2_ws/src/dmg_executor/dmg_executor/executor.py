@@ -100,6 +100,12 @@ class Executor:
         self.checker = checker or SceneChecker(arms, holder=holder)
         self.settings = settings or PushSettings()
         self.pusher_pads = frozenset(self.checker.finger_pads(pusher))
+        joints = {
+            arms.model.getJointId(n) for n in (*arms.arm(pusher).joints, *arms.arm(pusher).finger_joints)
+        }
+        self.pusher_geometries = {
+            g.name for g in arms.collision_model.geometryObjects if g.parentJoint in joints
+        }
 
     @classmethod
     def from_config(cls, **kwargs) -> Executor:
@@ -155,10 +161,17 @@ class Executor:
         modes = [True] if p.type == MotionType.TRANSLATION else [True, False]
         screen = HandScreen(self.checker, self.pusher, q)
         world_T_H = self.arms.tcp_pose(q, self.holder)
+        turn_path = None
         if p.type == MotionType.ROTATION:
             turn = phase_targets(p, world_T_O, np.eye(3), 1, self.pusher, self.holder, self.settings)
             try:
-                self.ik.solve_path(q, turn[Phase.PUSH])
+                turn_path = self.ik.solve_path(q, turn[Phase.PUSH])
+                self.checker.set_object_pose(np.linalg.inv(O_T_tcp(p.before)))
+                for k, q_turn in enumerate(turn_path):  # what collides whereever the pusher is
+                    pairs = self.checker.colliding_pairs(q_turn, self.pusher_pads, {self.holder})
+                    pairs = [pair for pair in pairs if not set(pair) & self.pusher_geometries]
+                    if pairs:
+                        raise CollisionError(pairs[0], waypoint=k)
             except ExecutorError as e:
                 tried.append(PushPlanningError(p.index, Phase.PUSH.value, f"(the holder turning) {e}"))
                 modes = [False]
@@ -170,7 +183,7 @@ class Executor:
                 )
                 holder_turns = turn_holder and c.type == MotionType.ROTATION
                 try:
-                    self._screen(screen, world_T_H, c, targets, holder_turns)
+                    self._screen(screen, world_T_H, c, targets, turn_path if holder_turns else None)
                     return self._solve_phases(q, c, targets, cloud, cartesian)
                 except PushPlanningError as e:
                     tried.append(e)
@@ -183,18 +196,39 @@ class Executor:
         )
 
     def _screen(
-        self, screen: HandScreen, world_T_H: np.ndarray, p: Push, targets: dict, holder_turns: bool
+        self,
+        screen: HandScreen,
+        world_T_H: np.ndarray,
+        p: Push,
+        targets: dict,
+        turn_path: np.ndarray | None = None,
     ) -> None:
         """PushPlanningError when the pusher's hand alone, at a phase's tcp targets, collides with what
-        holds still (HandScreen): the same object poses and allowed contacts as _solve_phases, and
-        only the phases before the holder moves (a rotation turning the holder: approach and contact)."""
+        holds still (HandScreen): the same object poses and allowed contacts as _solve_phases. With
+        the holder turning (its configurations along the turn in turn_path), the hand at the contact
+        is screened against the holder at each of them, and the phases after it are left to IK."""
         for phase, waypoints in targets.items():
-            if holder_turns and phase not in (Phase.APPROACH, Phase.CONTACT):
-                return
             allowed = frozenset() if phase in (Phase.APPROACH, Phase.RETREAT) else self.pusher_pads
             if phase in (Phase.APPROACH, Phase.RELEASE):
                 G = p.before if phase == Phase.APPROACH else p.after
                 screen.set_object_pose(world_T_H @ np.linalg.inv(O_T_tcp(G)))
+            if turn_path is not None and phase == Phase.PUSH:
+                touch = [targets[Phase.CONTACT][-1][self.pusher]]
+                self.checker.set_object_pose(np.linalg.inv(O_T_tcp(p.before)))  # on the holder, as it turns
+                try:
+                    for k, q_turn in enumerate(turn_path):
+                        screen.place_still(q_turn)
+                        hit = screen.first_collision(touch, allowed)
+                        if hit is not None:
+                            raise PushPlanningError(
+                                p.index, phase.value, f"the holder turning, at waypoint {k}: collision "
+                                f"between {hit[1][0]} and {hit[1][1]}",
+                            )  # fmt: skip
+                finally:
+                    screen.place_still(
+                        turn_path[0]
+                    )  # (the rest of this push's screens start before the turn)
+                return
             hit = screen.first_collision([w[self.pusher] for w in waypoints if self.pusher in w], allowed)
             if hit is not None:
                 raise PushPlanningError(
