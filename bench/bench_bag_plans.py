@@ -12,6 +12,14 @@ graph per frame. Reported:
 frames that planned, why the others did not, the distance of the initial grasp's contacts to the
 cloud, whether each plan is valid when replayed kinematically on the true shape (fingertips on the
 object, opening in range, gripper free), the completion and planning times.
+
+Levers (docs/BENCHMARKS.md, "Perception to plan"):
+    --no-contacts   complete without the grasp's finger pads (perception_node's use_contacts:=false)
+    --oracle hidden plan on Po's visible side with the true hidden side instead of Pr (a perfect prior)
+    --oracle truth  plan on true surface samples alone, as many as Po has (f as if completed)
+    --fuse N        complete the last N frames fused in the gripper frame (fusion.ViewFusion; perception_node's
+                    fuse_frames), not each frame alone; the first N-1 frames fuse the frames so far
+    --first N       only the bag's first N frames (for quick tuning; figures are on all frames)
 """
 
 from __future__ import annotations
@@ -33,10 +41,13 @@ from dmg_perception.camera import Camera
 from dmg_perception.cloud_msg import image_to_depth
 from dmg_perception.completion import ShapeCompleter, settings_with
 from dmg_perception.exceptions import WeightsError
+from dmg_perception.fusion import ViewFusion
+from dmg_perception.geometry import nn_distances, outward_normals
 from dmg_perception.pipeline import RobotView, process_frame
 from dmg_perception.segmentation import Segmenter
 from dmg_perception.self_filter import SelfFilter
 from dmg_perception.shapes import pose, ycb_shape
+from dmg_perception.views import perfect_hidden_side
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
 from dmg_planner.gripper import GripperModel
@@ -63,6 +74,20 @@ def frames(bag: Path):
             yield im.message(), js.message(), info.message()
 
 
+def oracle_cloud(kind: str, c, truth: np.ndarray, gap: float) -> ObjectCloud:
+    """What the planner would get from a perfect completion: Po's visible side with the true hidden
+    side (kind 'hidden'), or true surface samples alone (kind 'truth'), f as completion gives it
+    (f_visible within `gap` of the visible side, f_reconstructed elsewhere)."""
+    rng = np.random.default_rng(0)
+    if kind == "hidden":
+        P = perfect_hidden_side(c.Pv, len(c.Pr), truth, gap, rng)
+        f = np.r_[c.f[: c.n_visible], np.full(len(P) - c.n_visible, c.f[-1] if len(c.Pr) else 0.5)]
+    else:
+        P = truth[rng.choice(len(truth), min(len(truth), len(c.Po)), replace=False)]
+        f = np.where(nn_distances(P, c.Pv) <= gap, c.f[0], c.f[-1] if len(c.Pr) else 0.5)
+    return ObjectCloud(P, outward_normals(P), f)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bag", default=str(ROOT / "bags" / "hammer_right_grasp"))
@@ -83,19 +108,26 @@ def main() -> None:
     )
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--weights", help="shape prior weights (default: the shipped ones)")
+    p.add_argument("--no-contacts", action="store_true", help="complete without the finger pads")
+    p.add_argument("--oracle", choices=("hidden", "truth"), help="replace the completion (a diagnostic)")
+    p.add_argument("--first", type=int, help="only the first N frames of the bag")
+    p.add_argument("--fuse", type=int, default=1, help="frames fused before completing (1: each alone)")
     a = p.parse_args()
+    if a.oracle and not a.truth:
+        p.error("--oracle needs --truth")
     torch.set_num_threads(a.threads)
     base = DMGParams()
     try:
         settings = settings_with(a.set)
         overrides = {k: float(v) for k, _, v in (item.partition("=") for item in a.param)}
         params = base.replace(**{**PARTIAL, **overrides})
-        recorded = list(frames(Path(a.bag)))
+        recorded = list(frames(Path(a.bag)))[: a.first]
         completer = ShapeCompleter(weights=a.weights, settings=settings)
     except (ValueError, PlannerError, BagError, WeightsError) as e:
         p.error(str(e))
     completer.warm_up()
     robot, segmenter, self_filter = RobotView(skip_links=("table",)), Segmenter(), None
+    fusion = ViewFusion(a.fuse) if a.fuse > 1 else None
     Gi, Gd = demo_task()
     contacts = np.array([Gi.g1, Gi.g2])
     true_cloud, valid, problems = None, 0, Counter()
@@ -118,9 +150,16 @@ def main() -> None:
         if r.Pv is None:
             outcomes[f"no Pv: {r.message}"] += 1
             continue
-        c = completer.complete(r.Pv, a.object_class)
+        Pv = r.Pv
+        if fusion is not None:
+            fusion.add(Pv, np.linalg.inv(world_T_gripper) @ world_T_camera, camera)
+            Pv = fusion.fused()
+        q = robot.configuration(js.name, js.position)
+        c = completer.complete(Pv, a.object_class, pads=None if a.no_contacts else robot.finger_pads(q))
         t_complete.append(c.seconds)
         cloud = ObjectCloud(c.Po, c.normals, c.f)
+        if a.oracle:
+            cloud = oracle_cloud(a.oracle, c, true_cloud.points, completer.settings.visible_gap)
         d, near = cloud.nearest(contacts)
         gaps.append(float(d.max()))
         if true_cloud is not None:  # > 0: the cloud lies outside the true surface there, < 0: inside

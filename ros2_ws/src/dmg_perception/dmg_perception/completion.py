@@ -11,7 +11,10 @@ z_init as the surrogate of the inner maximisation), and the best is kept. Pr is 
 from z* and brought back into the object frame; Po = Pv + Pr with certainty f and outward normals.
 Beyond the paper, Pv in Po is resampled by moving least squares (mls_k): each visible point moved
 onto a local quadric fit, and points added between the sensor's pixels, so that the visible side is
-less noisy and as dense as the reconstructed one.
+less noisy and as dense as the reconstructed one. Also beyond the paper, the grasp's finger pads
+(contacts.py), when given, are observations of the hidden side: their contact patch C joins Diff in
+(2) and (1) with weight contact_weight, E(z) = Diff(T(Pv), dec(z)) + w_c Diff(T(C), dec(z)) - beta
+log p(z), and Po gets C as measured points and loses the decoded points inside a finger.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from dmg_perception.contacts import contact_patch, inside_fingers
 from dmg_perception.dataset import resample
 from dmg_perception.exceptions import WeightsError
 from dmg_perception.geometry import (
@@ -66,6 +70,8 @@ class CompletionSettings:
     visible_gap: float = 0.003  # decoded points closer than this to Pv are left to Pv
     mls_k: int = 24  # neighbours of the moving least squares fit of Pv in Po (below 12, e.g. 0: as measured)
     mls_upsample: float = 0.5  # ... points added at this share of Pv's spacing around each (0: none)
+    contact_weight: float = 1.0  # weight of the finger pads' contact patch C in (2) and (1) (0: unused)
+    contact_radius: float = 0.004  # radius of C around each fingertip [m] (0: no patch, in (1) nor in Po)
     min_points: int = 10
     seed: int = 0
 
@@ -93,7 +99,7 @@ class Completion:
 
     Po's first n_visible points are the visible side: the n_measured finite points of the given Pv,
     row for row (moved onto the moving least squares fit when mls_k >= 12), then the points added
-    between them; the rest is Pr.
+    between them, then the n_contact points of the finger pads' contact patch; the rest is Pr.
     """
 
     Po: np.ndarray
@@ -109,6 +115,7 @@ class Completion:
     decoded: np.ndarray = field(
         repr=False
     )  # the dense dec(z*) in the object frame, before removing Pv's part
+    n_contact: int = 0
 
     @property
     def Pv(self) -> np.ndarray:
@@ -158,17 +165,23 @@ class ShapeCompleter:
         uv: torch.Tensor,
         beta: float,
         trim: float,
+        C: torch.Tensor | None = None,
+        w_c: float = 0.0,
     ):
         _, fine = self.model.decode(z, onehot, uv)
-        return one_way_chamfer_t(X, fine, trim) + beta * self.model.neg_log_prior(z)
+        e = one_way_chamfer_t(X, fine, trim) + beta * self.model.neg_log_prior(z)
+        if C is not None and w_c > 0:  # the finger pads' contact patch, in the same frame as X
+            e = e + w_c * one_way_chamfer_t(C, fine)
+        return e
 
-    def _score(self, P_in, P_fit, R, onehot, uv, beta, trim):
+    def _score(self, P_in, P_fit, R, onehot, uv, beta, trim, C=None, w_c=0.0):
         """Energy of (1) at z_init = enc(R Pv) for each rotation of R (K, 3, 3), and those z_init."""
         oh = onehot.expand(len(R), -1)
         z_init, _ = self.model.encode(P_in[None] @ R.transpose(1, 2), oh)
-        return self._energy(P_fit[None] @ R.transpose(1, 2), z_init, oh, uv, beta, trim), z_init
+        CR = None if C is None else C[None] @ R.transpose(1, 2)
+        return self._energy(P_fit[None] @ R.transpose(1, 2), z_init, oh, uv, beta, trim, CR, w_c), z_init
 
-    def _refine_rotation(self, P_in, P_fit, R0, scores, z_init, onehot, uv, beta, s):
+    def _refine_rotation(self, P_in, P_fit, R0, scores, z_init, onehot, uv, beta, s, C=None):
         """Equation (2) beyond the PCA axes: the PCA axes of a partial view of a box or a can are often
         20 to 50 degrees off the object's own, so the best pose_top candidates are refined by a local
         search (turns of +-step about each axis, the rotation through Rodrigues, coarse to fine),
@@ -182,7 +195,9 @@ class ShapeCompleter:
         for step in s.pose_steps:
             turns = torch.stack([rodrigues(w) for w in axes * np.radians(step)])
             cand = turns[None] @ R[:, None]  # (top, 6, 3, 3): each candidate turned six ways
-            e, zc = self._score(P_in, P_fit, cand.reshape(-1, 3, 3), onehot, uv, beta, s.trim)
+            e, zc = self._score(
+                P_in, P_fit, cand.reshape(-1, 3, 3), onehot, uv, beta, s.trim, C, s.contact_weight
+            )
             e, zc = e.reshape(len(R), 6), zc.reshape(len(R), 6, -1)
             j = e.argmin(dim=1)
             better = e[rows, j] < best
@@ -198,9 +213,13 @@ class ShapeCompleter:
         object_class: str,
         beta: float | None = None,
         iterations: int | None = None,
+        pads=None,
         **overrides,
     ) -> Completion:
-        """Complete the visible points Pv (N, 3, object frame, any orientation) of an object of `object_class`."""
+        """Complete the visible points Pv (N, 3, object frame, any orientation) of an object of `object_class`.
+
+        pads: the holding gripper's finger pads (contacts.FingerPad, object frame) at this grasp, or None.
+        """
         t0 = time.perf_counter()
         s = self.settings if not overrides else type(self.settings)(**{**self.settings.__dict__, **overrides})
         beta = s.beta if beta is None or beta <= 0 else float(beta)
@@ -215,10 +234,13 @@ class ShapeCompleter:
         P_fit = torch.as_tensor(resample(Pv, min(s.n_fit, len(Pv)), rng) - c, dtype=torch.float32)
         R0 = torch.as_tensor(np.asarray(rotations), dtype=torch.float32)
         uv_search, uv_fit = grid_uv(s.search_grid), grid_uv(s.fit_grid)
+        patch = contact_patch(pads, s.contact_radius) if pads is not None else np.zeros((0, 3))
+        C = torch.as_tensor(patch - c, dtype=torch.float32) if len(patch) and s.contact_weight > 0 else None
+        w_c = s.contact_weight
         with torch.no_grad():  # equation (2): score every candidate at its own z_init
             P_score = P_fit[: s.n_score]
-            scores, z_init = self._score(P_in, P_score, R0, onehot, uv_search, beta, s.trim)
-            R_k, z_k = self._refine_rotation(P_in, P_score, R0, scores, z_init, onehot, uv_search, beta, s)
+            scores, z_init = self._score(P_in, P_score, R0, onehot, uv_search, beta, s.trim, C, w_c)
+            R_k, z_k = self._refine_rotation(P_in, P_score, R0, scores, z_init, onehot, uv_search, beta, s, C)
         z = z_k[None].clone().requires_grad_(True)
         omega = torch.zeros(3, requires_grad=True)
         t = torch.zeros(3, requires_grad=True)
@@ -227,19 +249,22 @@ class ShapeCompleter:
             groups.append({"params": [omega, t], "lr": s.lr_pose})
         opt = torch.optim.Adam(groups)
         X_fit = P_fit @ R_k.T
+        C_fit = None if C is None else C @ R_k.T
         with torch.no_grad():
-            energy_init = self._energy(X_fit[None], z, onehot, uv_fit, beta, s.trim).item()
+            energy_init = self._energy(X_fit[None], z, onehot, uv_fit, beta, s.trim, C_fit, w_c).item()
         energy = energy_init
+
+        def moved(X):  # X in the prior's frame: x_prior = Rodrigues(omega) X + t (refine_pose)
+            return None if X is None else (X @ rodrigues(omega).T + t)[None]
+
         for _ in range(iterations):  # equation (1), from the encoder's z
-            e = self._energy((X_fit @ rodrigues(omega).T + t)[None], z, onehot, uv_fit, beta, s.trim)
+            e = self._energy(moved(X_fit), z, onehot, uv_fit, beta, s.trim, moved(C_fit), w_c)
             opt.zero_grad()
             e.sum().backward()
             opt.step()
         with torch.no_grad():
             if iterations > 0:
-                energy = self._energy(
-                    (X_fit @ rodrigues(omega).T + t)[None], z, onehot, uv_fit, beta, s.trim
-                ).item()
+                energy = self._energy(moved(X_fit), z, onehot, uv_fit, beta, s.trim, moved(C_fit), w_c).item()
             _, dense = self.model.decode(z, onehot, grid_uv(s.dense_grid))
             R = rodrigues(omega) @ R_k  # prior_T_object rotation: x_prior = R (p - c) + t
             decoded = ((dense[0] - t) @ R).numpy().astype(float) + c
@@ -247,8 +272,12 @@ class ShapeCompleter:
         object_T_prior[:3, :3] = R.detach().numpy().T
         object_T_prior[:3, 3] = c - R.detach().numpy().T @ t.detach().numpy()
         visible = np.concatenate(mls_resample(Pv, s.mls_k, s.mls_upsample))  # mls_k < 12: Pv as given
+        visible = np.concatenate([visible, patch])  # the contact patch: measured by touch
         gap = cKDTree(visible).query(decoded, k=1)[0]
-        Pr = decoded[gap > s.visible_gap]
+        keep = gap > s.visible_gap
+        if pads is not None:  # no part of the object inside a finger
+            keep &= ~inside_fingers(decoded, pads)
+        Pr = decoded[keep]
         Po = np.concatenate([visible, Pr])
         f = np.r_[np.full(len(visible), F_VISIBLE), np.full(len(Pr), F_RECONSTRUCTED)]
         return Completion(
@@ -263,4 +292,5 @@ class ShapeCompleter:
             energy_init=energy_init,
             seconds=time.perf_counter() - t0,
             decoded=decoded,
+            n_contact=len(patch),
         )

@@ -56,6 +56,22 @@ class RobotView:
             yd.link_shapes(self.model, self.collision_model, q, self.skip_links),
         )
 
+    def finger_pads(self, q: np.ndarray):
+        """The holding gripper's two finger pads at q, in the gripper frame (contacts.FingerPad);
+        ValueError when the gripper frame is not one of the grippers' (no fingers to take)."""
+        from dmg_perception.contacts import finger_pads
+
+        yd = self.yd
+        side = next((s for s, f in yd.GRIPPER_FRAMES.items() if self.gripper_frame in f.values()), None)
+        if side is None:
+            raise ValueError(f"{self.gripper_frame!r} is not a frame of either gripper: no finger contacts")
+        tips = [
+            yd.relative_pose(self.model, self.data, q, self.gripper_frame, yd.GRIPPER_FRAMES[side][k])
+            for k in ("finger1_tip", "finger2_tip")
+        ]
+        cfg = yd.load_config("gripper")
+        return finger_pads(*tips, cfg["finger_width"], cfg["finger_length"], cfg["finger_depth"])
+
 
 def process_frame(
     depth_raw: np.ndarray,
