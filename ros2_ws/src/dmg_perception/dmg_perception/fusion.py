@@ -5,9 +5,10 @@ view's Pv (gripper frame) is kept with the camera's pose in the gripper frame; t
 every view's points projected into the newest view's camera, grouped by pixel, and per pixel the
 median depth along the mean ray of its points, for the pixels seen in at least min_share of the
 views (a per-pixel temporal median, robust to the flying pixels and dropouts of single frames; the
-grouping by pixel of the newest camera keeps it right when the arm holding the object moves). A
-new view whose points lie farther than moved_tol (median) from the fused cloud means the object
-moved in the gripper (a push): the views before it are dropped.
+grouping by pixel of the newest camera keeps it right when the arm holding the object moves).
+The views before a new one are dropped when the object may have moved in the gripper: the robot
+moved (its configuration q, when given, changed by more than still_tol from the previous view's:
+a push), or the new view's points lie farther than moved_tol (median) from the fused cloud.
 """
 
 from __future__ import annotations
@@ -23,10 +24,14 @@ from dmg_perception.geometry import nn_distances
 class ViewFusion:
     """The last `window` views of the held object, fused into one cloud in the gripper frame."""
 
-    def __init__(self, window: int = 30, min_share: float = 0.5, moved_tol: float = 0.004):
+    def __init__(
+        self, window: int = 30, min_share: float = 0.5, moved_tol: float = 0.004, still_tol: float = 1e-3
+    ):
         if window < 1:
             raise ValueError(f"window must be at least 1 view, not {window}")
         self.window, self.min_share, self.moved_tol = int(window), float(min_share), float(moved_tol)
+        self.still_tol = float(still_tol)
+        self.q: np.ndarray | None = None  # the robot's configuration at the newest view
         self.views: collections.deque = collections.deque(maxlen=self.window)
         self._fused: np.ndarray | None = None
 
@@ -42,14 +47,24 @@ class ViewFusion:
         self.views.clear()
         self._fused = None
 
-    def add(self, Pv: np.ndarray, gripper_T_camera: np.ndarray, camera: Camera) -> bool:
-        """Add one view (Pv in the gripper frame); True when it restarted the window (the object moved)."""
+    def add(
+        self, Pv: np.ndarray, gripper_T_camera: np.ndarray, camera: Camera, q: np.ndarray | None = None
+    ) -> bool:
+        """Add one view (Pv in the gripper frame, the robot at q); True when it restarted the window
+        (the robot or the object moved)."""
         Pv = np.asarray(Pv, float)
-        moved = bool(
-            self.views and self.moved_tol > 0 and np.median(nn_distances(Pv, self.fused())) > self.moved_tol
+        q = None if q is None else np.asarray(q, float)
+        robot_moved = (
+            q is not None
+            and self.q is not None
+            and (q.shape != self.q.shape or np.abs(q - self.q).max() > self.still_tol)
+        )
+        moved = bool(self.views) and bool(
+            robot_moved or (self.moved_tol > 0 and np.median(nn_distances(Pv, self.fused())) > self.moved_tol)
         )
         if moved:
             self.clear()
+        self.q = q
         self.views.append((Pv, np.asarray(gripper_T_camera, float), camera))
         self._fused = None
         return moved
