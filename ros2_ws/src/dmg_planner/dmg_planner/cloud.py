@@ -80,14 +80,12 @@ class ObjectCloud:
 
     def _build(self) -> None:
         P = self.points
-        self.tree = cKDTree(P)
+        self.tree = cKDTree(P, balanced_tree=False)  # sliding midpoint: half the build time, same answers
         sub = P[:: max(1, len(P) // 2000)]
-        d, _ = self.tree.query(sub, k=2)
+        d, nb = self.tree.query(sub, k=min(16, len(P)))  # 16 neighbours of 2000 points
         self.spacing = float(max(np.median(d[:, 1]), 1e-4))
         self.hit_radius = max(3.5 * self.spacing, 0.0015)  # a ray hits a point this close to it (holes too)
         # surface noise: RMS distance of 16 neighbours to a point's tangent plane (75th percentile)
-        k = min(16, len(P))
-        _, nb = self.tree.query(sub, k=k)
         i_sub = np.arange(0, len(P), max(1, len(P) // 2000))[: len(sub)]
         res = np.sum((P[nb] - sub[:, None, :]) * self.normals[i_sub][:, None, :], axis=2)
         self.noise = float(np.percentile(np.sqrt(np.mean(res**2, axis=1)), 75))
@@ -114,6 +112,7 @@ class ObjectCloud:
             grown[tuple(lo_)] |= occ[tuple(hi_)]
             occ = grown
         self.occupancy = occ
+        self._padded, self._grid_max = np.pad(occ, 1), np.array(occ.shape)
         # a sparser cloud for gripper collision checks (one point per 3 mm voxel)
         self.collision_points = P[first_in_voxels(P, max(0.003, self.spacing))]
 
@@ -156,12 +155,9 @@ class ObjectCloud:
         step = 0.75 * self.cell  # the grid is dilated by a cell: no surface is stepped over
         s = np.arange(s_min, s_max + step, step)
         S = O[:, None, :] + s[None, :, None] * D[:, None, :]  # (R, K, 3)
-        ijk = np.floor((S - self.grid_origin) / self.cell).astype(int)
-        inside = np.all((ijk >= 0) & (ijk < np.array(self.occupancy.shape)), axis=2)
-        hit = np.zeros(inside.shape, bool)
-        ii = ijk[inside]
-        hit[inside] = self.occupancy[ii[:, 0], ii[:, 1], ii[:, 2]]
-        ray, k = np.nonzero(hit)
+        # a sample outside the grid reads the empty layer padded around it
+        ijk = np.clip(np.floor((S - self.grid_origin) / self.cell), -1, self._grid_max).astype(np.intp) + 1
+        ray, k = np.nonzero(self._padded[ijk[..., 0], ijk[..., 1], ijk[..., 2]])
         out = np.full(R, -1, int)
         if len(ray) == 0:
             return out

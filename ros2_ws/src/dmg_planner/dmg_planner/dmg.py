@@ -16,9 +16,9 @@ import numpy as np
 
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import GraspError
-from dmg_planner.geometry import angle_about, cross3, reference_direction, unit
+from dmg_planner.geometry import angle_about, cross3, norm3, reference_direction, unit
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import GripperModel, theta_runs
+from dmg_planner.gripper import GripperModel, roll_bins, theta_runs
 from dmg_planner.params import DMGParams
 
 LINE_COS = np.cos(np.radians(10.0))  # opposite nodes lie this close to the grasp line
@@ -116,13 +116,15 @@ class OnlineDMG:
     def __post_init__(self):
         self._touched: list[int] = []
         self._fresh: set[int] = set()  # nodes created (and queued) by the current iteration
-        self._P = np.zeros((max(64, len(self.nodes)), 3))
+        self._P = np.zeros((max(64, len(self.nodes)), 3))  # the nodes' p and a, as arrays
+        self._A = np.zeros_like(self._P)
         for n in self.nodes:
-            self._P[n.id] = n.p
+            self._P[n.id], self._A[n.id] = n.p, n.a
 
     def __getstate__(self):
         state = dict(self.__dict__)
         state.pop("_P", None)
+        state.pop("_A", None)
         state.pop("_touched", None)
         state.pop("_fresh", None)
         return state
@@ -208,6 +210,15 @@ class OnlineDMG:
             ids = [i for i in ids if self.nodes[i].a @ a > NORMAL_COS]
         return ids
 
+    def nodes_near_many(self, Q: np.ndarray, radius: float, A: np.ndarray) -> list[list[int]]:
+        """nodes_near(Q[k], radius, A[k]) for each row k, in one batch."""
+        n = len(self.nodes)
+        if n == 0:
+            return [[] for _ in range(len(Q))]
+        close = np.linalg.norm(self._P[None, :n] - Q[:, None], axis=2) < radius
+        close &= (A @ self._A[:n].T) > NORMAL_COS
+        return [np.flatnonzero(row).tolist() for row in close]
+
     def shift(self, na: Node, nb: Node) -> int:
         """Grid bins to roll Theta_a by so that it is expressed in nb's angle frame."""
         if na.r @ nb.r > 0.9999 and na.a @ nb.a > 0.9999:
@@ -217,7 +228,7 @@ class OnlineDMG:
 
     def overlap(self, na: Node, nb: Node) -> bool:
         """Theta_a intersect Theta_b is not empty (in nb's frame)."""
-        return bool(np.any(np.roll(na.Theta, self.shift(na, nb)) & nb.Theta))
+        return bool(np.any(roll_bins(na.Theta, self.shift(na, nb)) & nb.Theta))
 
     def angle_bin(self, n: Node, z: np.ndarray) -> int:
         """The Theta grid bin of approach direction z at node n."""
@@ -235,7 +246,8 @@ class OnlineDMG:
         self.nodes.append(node)
         if nid >= len(self._P):
             self._P = np.r_[self._P, np.zeros_like(self._P)]
-        self._P[nid] = p
+            self._A = np.r_[self._A, np.zeros_like(self._A)]
+        self._P[nid], self._A[nid] = p, a
         self.out[nid] = []
         return node
 
@@ -287,10 +299,12 @@ class OnlineDMG:
         if not thetas:
             return []
         thetas = []
-        for p, a, sign in ((G.g1, G.line, 1), (G.g2, -G.line, -1)):
-            r = reference_direction(a)[0]
+        A = np.array([G.line, -G.line])
+        R = reference_direction(A)
+        P, n_theta = self.cloud.collision_points, self.params.n_theta
+        both = self.gripper.free_angles_many(P, np.array([G.g1, G.g2]), A, R, np.full(2, G.width), n_theta)
+        for a, r, free, sign in zip(A, R, both, (1, -1), strict=True):
             k = self.angle_bin_raw(a, r, G.R[:, 2])
-            free = self._theta(p, a, r, G.width)
             Theta = next((m for m in theta_runs(free) if m[k]), None)
             if Theta is None:  # refused: a plan from or to it would start or end in a collision
                 raise GraspError(self._collision_message(free, k, sign, "desired" if desired else "initial"))
@@ -349,7 +363,7 @@ class OnlineDMG:
         if (a, b) in self.edges or a == b:
             return False
         na, nb = self.nodes[a], self.nodes[b]
-        self.edges[(a, b)] = Edge(a, b, float(np.linalg.norm(nb.p - na.p)), int(pp), self._g(na, nb, pp))
+        self.edges[(a, b)] = Edge(a, b, norm3(nb.p - na.p), int(pp), self._g(na, nb, pp))
         self.out[a].append(b)
         return True
 
@@ -382,7 +396,7 @@ class OnlineDMG:
         cand = []
         for i, (a, x) in enumerate(pairs):
             na, nx = self.nodes[a], self.nodes[x]
-            if np.linalg.norm(nx.p - na.p) < 1e-6:
+            if norm3(nx.p - na.p) < 1e-6:
                 continue
             if check_planar:  # (4) in the frames of both components, whose normals must agree
                 Ca, Cx = self.comps[self.find(na.comp)], self.comps[self.find(nx.comp)]
@@ -447,7 +461,14 @@ class OnlineDMG:
             owner_job += [j] * len(D)
             k0 += len(D)
         # nodes near pb with another grasp line are other contacts (a curved or other face)
-        fresh = [k for k in range(len(Pb)) if not self.nodes_near(Pb[k], lam, Ab[k])]
+        n0 = len(self.nodes)
+        near0 = self.nodes_near_many(Pb, lam, Ab)
+
+        def near(k: int) -> list[int]:  # nodes_near(Pb[k], lam, Ab[k]): those made in this loop added
+            made = n0 + np.flatnonzero(np.linalg.norm(self._P[n0 : len(self.nodes)] - Pb[k], axis=1) < lam)
+            return near0[k] + [i for i in made.tolist() if self.nodes[i].a @ Ab[k] > NORMAL_COS]
+
+        fresh = [k for k in range(len(Pb)) if not near0[k]]
         J = self.cloud.opposite(Pb[fresh], Ab[fresh], self.gripper.max_opening)
         opp = {k: int(j) for k, j in zip(fresh, J, strict=True)}
         thetas = {}
@@ -469,9 +490,9 @@ class OnlineDMG:
             na = self.nodes[a]
             d = D[k - sum(len(jobs[i][1]) for i in range(owner_job[k]))]
             pb, ab = Pb[k], Ab[k]
-            if k in opp and not self.nodes_near(pb, lam, ab):
+            if k in opp and not near(k):
                 self._fresh.update(n.id for n in self.create_nodes(pb, ab, axis, opp[k], thetas.get(k)))
-            Nx = [x for x in self.nodes_near(pb, lam, ab) if x != a]
+            Nx = [x for x in near(k) if x != a]
             self._touched.extend(Nx)
             for x in Nx:  # line 15 of Algorithm 2: nodes reached and not yet visited are queued
                 if x not in self.visited and x not in self.desired and x not in self._fresh:
@@ -511,7 +532,7 @@ class OnlineDMG:
                     if ny.opposite is not None:
                         continue
                     w = ny.p - nx.p
-                    if not self.gripper.min_opening <= np.linalg.norm(w) <= self.gripper.max_opening:
+                    if not self.gripper.min_opening <= norm3(w) <= self.gripper.max_opening:
                         continue
                     if unit(w) @ lg < LINE_COS:
                         continue
@@ -532,7 +553,7 @@ class OnlineDMG:
                 pairs = []
                 for x in new:
                     nx = self.nodes[x]
-                    if x in self.desired or np.linalg.norm(nx.p - pd) >= R or (x, d) in self.edges:
+                    if x in self.desired or norm3(nx.p - pd) >= R or (x, d) in self.edges:
                         continue
                     if nx.a @ self.nodes[d].a < LINE_COS:
                         continue
@@ -542,8 +563,11 @@ class OnlineDMG:
 
     # ---------- Algorithm 1 ----------
 
-    def add_task(self, Gi: Grasp, Gd: Grasp) -> TaskNodes:
-        """Lines 1-8 of Algorithm 1: the nodes of Gi and Gd, ni1 queued first; reuse of the stored graph."""
+    def add_task(self, Gi: Grasp, Gd: Grasp, thetas: tuple[list, list] | None = None) -> TaskNodes:
+        """Lines 1-8 of Algorithm 1: the nodes of Gi and Gd, ni1 queued first; reuse of the stored graph.
+
+        thetas: what check_grasp returned for Gi and Gd, when the caller has checked them already.
+        """
         self.check_grasp(Gi, desired=False, thetas=False)  # validate both before changing the graph
         self.check_grasp(Gd, desired=True, thetas=False)
         toward = Gd.g1 - Gi.g1
@@ -556,8 +580,11 @@ class OnlineDMG:
             ni1, ni2 = reused_i
             self.desired -= {ni1, ni2}  # a stored desired node becomes a start: it may be expanded now
         else:
-            ni1, ni2 = self.grasp_nodes(Gi, desired=False, toward=toward)
-        nd1, nd2 = reused_d if reused_d is not None else self.grasp_nodes(Gd, desired=True)
+            ni1, ni2 = self.grasp_nodes(Gi, desired=False, toward=toward, thetas=thetas and thetas[0])
+        if reused_d is not None:
+            nd1, nd2 = reused_d
+        else:
+            nd1, nd2 = self.grasp_nodes(Gd, desired=True, thetas=thetas and thetas[1])
         task = TaskNodes(ni1, ni2, nd1, nd2)
         # this request's own expansion goes first; the frontier of earlier requests waits behind it
         self.backlog.extend(self.queue)
@@ -586,7 +613,7 @@ class OnlineDMG:
         The patch: cloud points within 2.5 le of p on the same plane (normal within 10 degrees, zeta
         from the plane). Beyond the paper: Sigma_C's y axis is otherwise arbitrary.
         """
-        idx = self.cloud.tree.query_ball_point(p, 2.5 * self.params.le)
+        idx = np.sort(self.cloud.tree.query_ball_point(p, 2.5 * self.params.le))  # not the tree's order
         if len(idx) < 10:
             return None
         Q, Nq = self.cloud.points[idx], self.cloud.normals[idx]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from dmg_planner.exceptions import GraspError
@@ -62,7 +64,15 @@ def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
 def unit(v: np.ndarray) -> np.ndarray:
     """v scaled to unit length (rows, when 2-D)."""
     v = np.asarray(v, float)
+    if v.shape == (3,):  # one vector: the same sum of squares, without numpy's per-call overhead
+        x, y, z = v.tolist()
+        return v / math.sqrt(x * x + y * y + z * z)
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def norm3(v: np.ndarray) -> float:
+    """|v| of one vector, as np.linalg.norm(v) computes it (sqrt of v . v), without its overhead."""
+    return math.sqrt(v @ v)
 
 
 def reference_direction(a: np.ndarray) -> np.ndarray:
@@ -71,6 +81,10 @@ def reference_direction(a: np.ndarray) -> np.ndarray:
     The projection of the object frame's z axis (the initial approach), or of its x axis when a is
     within 25 degrees of z. Vectorised over rows of a.
     """
+    if np.shape(a) == (3,):  # one axis, as the rows below compute it
+        a = np.asarray(a, float)
+        r = np.array([1.0, 0.0, 0.0]) - a[0] * a if abs(a[2]) > 0.9 else np.array([0.0, 0.0, 1.0]) - a[2] * a
+        return unit(r)[None]
     a = np.atleast_2d(np.asarray(a, float))
     w = np.where(np.abs(a[:, 2:3]) > 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]]))
     r = w - np.sum(w * a, axis=1, keepdims=True) * a

@@ -189,6 +189,11 @@ class GripperModel:
         return int(np.count_nonzero(f1 | f2 | palm))
 
 
+def roll_bins(mask: np.ndarray, k: int) -> np.ndarray:
+    """np.roll(mask, k) of a 1-D angle mask, for 0 <= k < len(mask) (a copy either way)."""
+    return np.concatenate((mask[len(mask) - k :], mask[: len(mask) - k])) if k else mask.copy()
+
+
 def theta_runs(free: np.ndarray) -> list[np.ndarray]:
     """Split a circular boolean angle set into its disjoint runs (each a bool mask)."""
     n = len(free)

@@ -109,10 +109,9 @@ def plan(
     t0 = time.perf_counter() if t0 is None else t0
     if criterion not in CRITERIA:
         raise ValueError(f"unknown criterion {criterion!r}; use {' or '.join(CRITERIA)}")
-    dmg.check_grasp(Gi, desired=False)  # every grasp check before the graph changes
-    dmg.check_grasp(Gd, desired=True)
+    thetas = dmg.check_grasp(Gi, desired=False), dmg.check_grasp(Gd, desired=True)  # before the graph changes
     reused = len(dmg.nodes) > 0
-    task = dmg.add_task(Gi, Gd)
+    task = dmg.add_task(Gi, Gd, thetas)
     found: dict = {}
     if np.linalg.norm(Gi.g1 - Gd.g1) < 1e-6 and np.linalg.norm(Gi.g2 - Gd.g2) < 1e-6:
         found["path"] = Path([task.ni1], [Gi.g2], 1, 0.0, 0.0)  # same contacts: a rotation at most

@@ -10,6 +10,7 @@ import numpy as np
 from dmg_planner.dmg import LINE_COS, OnlineDMG, TaskNodes, motion_cone_ok
 from dmg_planner.geometry import angle_about, axis_angle_matrix, matrix_to_quat, unit
 from dmg_planner.grasp import Grasp
+from dmg_planner.gripper import roll_bins
 from dmg_planner.motions import Motion
 
 CRITERIA = ("shortest", "certainty")
@@ -161,17 +162,17 @@ def to_motions(dmg: OnlineDMG, path: Path, Gi: Grasp, Gd: Grasp) -> tuple[list[M
     zd = Gd.R[:, 2]
     for k in range(len(nodes) - 1):
         if not pressable_at(k, R[:, 2]):  # turn to the nearest angle of Theta_a cap Theta_b that is
-            S = nodes[k].Theta & np.roll(nodes[k + 1].Theta, dmg.shift(nodes[k + 1], nodes[k]))
+            S = nodes[k].Theta & roll_bins(nodes[k + 1].Theta, dmg.shift(nodes[k + 1], nodes[k]))
             cands = [c for c in np.flatnonzero(S) * step if pressable_at(k, z_at(k, c))]
             if cands:
                 costs = [abs(rotation_to(dmg, path.nodes[k], R[:, 2], c)) for c in cands]
                 rotate(k, float(cands[int(np.argmin(costs))]))
         if not in_theta(k + 1, R[:, 2]):
             # a new theta_b in Theta_a cap Theta_b, kept valid as far along the path as possible
-            S = nodes[k].Theta & np.roll(nodes[k + 1].Theta, dmg.shift(nodes[k + 1], nodes[k]))
+            S = nodes[k].Theta & roll_bins(nodes[k + 1].Theta, dmg.shift(nodes[k + 1], nodes[k]))
             j = k + 2
             while j < len(nodes):
-                S2 = S & np.roll(nodes[j].Theta, dmg.shift(nodes[j], nodes[k]))
+                S2 = S & roll_bins(nodes[j].Theta, dmg.shift(nodes[j], nodes[k]))
                 if not S2.any():
                     break
                 S, j = S2, j + 1
