@@ -7,6 +7,7 @@ import pytest
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 
 from dmg_msgs.srv import CompleteShape
+from dmg_perception.camera import Camera
 from dmg_perception.cloud_msg import PO_FIELDS, cloud_to_msg, fill_image, msg_to_columns, xyz_columns
 from dmg_perception.shapes import ycb_shape
 from dmg_perception.views import partial_view
@@ -14,10 +15,15 @@ from dmg_perception.views import partial_view
 SERVICE = "/perception/complete_shape"
 
 
+# self-filter parameters unlike the defaults and unlike each other: any two swapped give another mask
+FILTER = {"margin": 0.002, "gripper_margin": 0.009, "padding": 0.006}
+
+
 @pytest.fixture
 def perception(launch_node):
+    args = [a for k, v in FILTER.items() for a in ("-p", f"{k}:={v}")]
     return launch_node(
-        ["perception_node", "--ros-args", "-p", "completion_period:=0.5", "-p", "iterations:=20"],
+        ["perception_node", "--ros-args", "-p", "completion_period:=0.5", "-p", "iterations:=20", *args],
         ready_service=(CompleteShape, SERVICE),
         timeout=60.0,
     )
@@ -111,15 +117,62 @@ def test_topics_on_a_rendered_frame_and_bad_frames(perception, ros_client_node, 
     while not (got["pv"] and len(got["po"]) >= 2 and got["mask"]) and time.monotonic() < deadline:
         send(depth_mm, "16UC1", _camera_info(held_hammer), 0.5)
     assert got["pv"] and got["po"] and got["mask"], perception.output()
+    check_mask_and_pv(held_hammer, got["mask"][-1], got["pv"][-1], depth_mm)
     assert got["pv"][-1].header.frame_id == got["po"][-1].header.frame_id == "gripper_r_tcp"
     # completion runs beside the depth stream: newer frames' Pv arrive before an older frame's Po
     assert any(
         kind == "po" and any(k == "pv" and s > stamp for k, s in arrivals[:i])
         for i, (kind, stamp) in enumerate(arrivals)
     ), arrivals
-    Pv = msg_to_columns(got["pv"][-1])
-    assert len(Pv["x"]) > 1000
-    mask = np.frombuffer(bytes(got["mask"][-1].data), np.uint8)
-    assert (mask == 255).sum() > 10000
     assert tuple(f.name for f in got["po"][-1].fields) == PO_FIELDS
     assert perception.proc.poll() is None
+
+
+def check_mask_and_pv(scene, mask_msg: Image, pv_msg: PointCloud2, depth_mm: np.ndarray) -> None:
+    """The node's mask is the core's SelfFilter with the node's parameters given by name, and its Pv is
+    the core's, on the true hammer.
+
+    Planted bugs caught: SelfFilter given the node's parameters in another order (positional
+    arguments), Pv shifted by 5 mm or empty."""
+    import yumi_description as yd
+    from dmg_perception.camera import depth_to_meters
+    from dmg_perception.pipeline import RobotView, process_frame
+    from dmg_perception.segmentation import Segmenter
+    from dmg_perception.self_filter import SelfFilter
+
+    from .conftest import tcp_T_hammer
+    from .helpers import surface_distance
+
+    info = _camera_info(scene)
+    camera = Camera.from_k(info.width, info.height, list(info.k))
+    robot = RobotView(skip_links=("table",))  # the node's defaults
+    world_T_camera, world_T_gripper, shapes = robot.poses(
+        robot.configuration(yd.JOINT_STATE_NAMES, _joint_state(scene, None).position)
+    )
+    camera_T_world = np.linalg.inv(world_T_camera)
+    depth = depth_to_meters(depth_mm, "16UC1")
+
+    def mask_of(sf: SelfFilter) -> np.ndarray:
+        return sf.apply(depth, shapes, camera_T_world).mask
+
+    expected = mask_of(SelfFilter(camera, **FILTER))
+    mask = np.frombuffer(bytes(mask_msg.data), np.uint8).reshape(expected.shape) == 255
+    assert mask.sum() > 10000 and np.array_equal(mask, expected)
+    m, g, p = FILTER.values()
+    for swapped in ((g, m, p), (m, p, g), (p, g, m)):  # the test could tell a swap
+        assert not np.array_equal(mask_of(SelfFilter(camera, *swapped)), expected)
+    core = process_frame(
+        depth_mm,
+        "16UC1",
+        camera,
+        world_T_camera,
+        world_T_gripper,
+        shapes,
+        SelfFilter(camera, **FILTER),
+        Segmenter(),
+    )
+    cols = msg_to_columns(pv_msg)
+    Pv = np.c_[cols["x"], cols["y"], cols["z"]]
+    assert len(Pv) > 1000 and np.allclose(Pv, core.Pv, atol=1e-6)
+    d = surface_distance(ycb_shape("hammer").mesh(), Pv, tcp_T_hammer)  # Pv is in the gripper frame
+    assert np.median(d) < 0.002 and np.percentile(d, 95) < 0.005  # measured 1.2 and 4.0 mm
