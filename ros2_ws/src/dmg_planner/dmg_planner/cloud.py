@@ -29,11 +29,18 @@ def estimate_normals(points: np.ndarray, k: int = 20) -> np.ndarray:
     return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
+def bounds(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column min and max of an (N, 3) array (X.min(axis=0) is ten times slower on such arrays)."""
+    T = np.ascontiguousarray(X.T)
+    return T.min(axis=1), T.max(axis=1)
+
+
 def first_in_voxels(P: np.ndarray, v: float) -> np.ndarray:
     """Sorted indices of the first point of P in each occupied cube of side v (the grid anchored at 0)."""
     ijk = np.floor(P / v).astype(np.int64)
-    ijk -= ijk.min(axis=0)
-    dims = ijk.max(axis=0) + 1
+    lo, hi = bounds(ijk)
+    ijk -= lo
+    dims = hi - lo + 1
     if np.prod(dims.astype(float)) > 8e6:  # too many cells for a table: sort the cells' rows
         return np.sort(np.unique(ijk, axis=0, return_index=True)[1])
     key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
@@ -53,7 +60,8 @@ class ObjectCloud:
             raise CloudError(f"cloud has {len(P)} points; at least {MIN_POINTS} are needed")
         if not np.all(np.isfinite(P)):
             raise CloudError(f"cloud has {int((~np.isfinite(P).all(axis=1)).sum())} non-finite points")
-        extent = P.max(axis=0) - P.min(axis=0)
+        lo, hi = bounds(P)
+        extent = hi - lo
         if np.sort(extent)[1] < 1e-4:
             raise CloudError(f"cloud is degenerate: its extent is {np.round(extent, 6).tolist()} m")
         if normals is None:
@@ -89,7 +97,7 @@ class ObjectCloud:
         i_sub = np.arange(0, len(P), max(1, len(P) // 2000))[: len(sub)]
         res = np.sum((P[nb] - sub[:, None, :]) * self.normals[i_sub][:, None, :], axis=2)
         self.noise = float(np.percentile(np.sqrt(np.mean(res**2, axis=1)), 75))
-        self.lo, self.hi = P.min(axis=0), P.max(axis=0)
+        self.lo, self.hi = bounds(P)
         self.diameter = float(np.linalg.norm(self.hi - self.lo))
         # occupancy grid for ray marching, dilated by one cell so that no surface has holes
         h = self.hit_radius

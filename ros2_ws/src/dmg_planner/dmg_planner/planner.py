@@ -97,7 +97,12 @@ def plan(
     """Grow dmg (Algorithm 1) until Gd is reachable from Gi, then search it (Sec. IV-F).
 
     Args:
-        t0: time.perf_counter() at the start of the request (default: now).
+        t0: time.perf_counter() at the start of the request (default: now). stats["time_s"] is the
+            time from t0 to the end of this call: a caller that takes t0 before building the cloud
+            (planner_node, the benchmarks) counts the cloud's KD-tree, ray grid and gripper fit in it.
+            stats["split_s"] divides it: cloud (t0 to this call), growth (grasp checks, grasp nodes,
+            Algorithm 1 without its searches), search (Dijkstra, Sec. IV-F) and motions (the path
+            turned into M).
         budget_s: the request's time budget from t0 [s]; growth stops once it is spent.
         cancelled: returns True when growth must stop now (the node shutting down).
 
@@ -106,7 +111,9 @@ def plan(
     solution returns success=False with the graph kept as it grew; one stopped by its budget or
     cancelled returns success=False with stats["stopped"] True (its partial growth is in dmg).
     """
-    t0 = time.perf_counter() if t0 is None else t0
+    t_call = time.perf_counter()
+    t0 = t_call if t0 is None else t0
+    t_search = [0.0]
     if criterion not in CRITERIA:
         raise ValueError(f"unknown criterion {criterion!r}; use {' or '.join(CRITERIA)}")
     thetas = dmg.check_grasp(Gi, desired=False), dmg.check_grasp(Gd, desired=True)  # before the graph changes
@@ -117,9 +124,11 @@ def plan(
         found["path"] = Path([task.ni1], [Gi.g2], 1, 0.0, 0.0)  # same contacts: a rotation at most
 
     def solved() -> bool:
+        t = time.perf_counter()
         path = search(dmg, task, criterion)
         if path is not None:
             found["path"] = path
+        t_search[0] += time.perf_counter() - t
         return path is not None
 
     def stop() -> bool:
@@ -129,12 +138,21 @@ def plan(
     st = dmg.grow(task, solved, stop=stop) if not found else GrowStats(reached=True)
     stats = dict(dmg.stats(), expansions=st.expansions, iterations=st.iterations, reused=reused)
     stats["stopped"] = st.stopped
-    stats["time_s"] = time.perf_counter() - t0
+    t_grown = time.perf_counter()
+    stats["time_s"] = t_grown - t0
+    split = {
+        "cloud": t_call - t0,
+        "growth": t_grown - t_call - t_search[0],
+        "search": t_search[0],
+        "motions": 0.0,
+    }
+    stats["split_s"] = split
     path = found.get("path")
     if path is None:
         return PlanResult(False, _no_path_message(dmg, st, budget_s, stats["time_s"]), stats=stats)
     motions, final = to_motions(dmg, path, Gi, Gd)
     stats["time_s"] = time.perf_counter() - t0
+    split["motions"] = stats["time_s"] - (t_grown - t0)
     n_rot = sum(m.type == "rotation" for m in motions)
     msg = (
         f"{len(motions) - n_rot} translations and {n_rot} rotations, principal finger {path.principal}, "
