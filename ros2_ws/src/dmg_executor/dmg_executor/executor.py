@@ -298,6 +298,25 @@ class Executor:
             if pairs:
                 raise CollisionError(pairs[0], waypoint=k)
 
+    def park(self, robot: Robot, q_park: np.ndarray, grasp: Grasp) -> bool:
+        """Bring the pusher back to its joints in q_park (e.g. where it waited at the start, out of the
+        camera's view of the tag) by a joint-space transit, collision-checked with the object at
+        `grasp`; the holder stays. False (nothing moved) when the transit would collide."""
+        q = robot.joint_positions()
+        target = q.copy()
+        idx = self.arms.arm(self.pusher).q_idx
+        target[idx] = np.asarray(q_park, float)[idx]
+        path = _transit(q, target)
+        self.checker.set_object_pose(np.linalg.inv(O_T_tcp(grasp)))
+        try:
+            self._check_collisions(path, frozenset())
+            traj = time_parametrize(
+                np.r_[q[None], path], self.arms, v_scale=SPEED[Phase.RETREAT], a_scale=SPEED[Phase.RETREAT]
+            )
+        except ExecutorError:
+            return False
+        return robot.run(traj, lambda: False)
+
     def run(
         self,
         robot: Robot,

@@ -1,17 +1,29 @@
 """executor_node: serves the ExecutePlan action on ~/execute, driving a YuMi behind ros2_control.
 
-A thin rclpy adapter over dmg_executor.executor. It listens to `/joint_states`, sends each phase's
-trajectory to `/yumi_arms_controller/joint_trajectory` (one controller for the 14 arm joints) and the
-pusher's fingers to `/yumi_gripper_<s>_controller/joint_trajectory`, as it would to a real YuMi.
+A thin rclpy adapter over dmg_executor.executor and dmg_executor.feedback. It listens to
+`/joint_states`, sends each phase's trajectory to `/yumi_arms_controller/joint_trajectory` (one
+controller for the 14 arm joints) and the pusher's fingers to
+`/yumi_gripper_<s>_controller/joint_trajectory`, as it would to a real YuMi.
 
 A goal is checked before anything moves: motions present and well formed, a cloud, an object id the
 planner knows (ManageGraphs LIST), joint states received, and an initial grasp that is the grasp the
 holder has now (the identity grasp of a fresh object frame with the gripper's opening, or where the
 previous goal on that object ended). Then every push is planned (IK, collisions, time
-parametrisation): a failure aborts with the motion and phase, nothing having moved. Feedback comes
-at every phase. Cancel stops both arms where they are (an empty trajectory: the controllers hold)
-and reports what was done. A second goal while one runs is aborted with a message saying so. Open
-loop: the reached grasp is the planned grasp of the last completed motion.
+parametrisation): a failure aborts with the motion and phase, nothing having moved.
+
+Closed loop (`closed_loop`, on by default): the object's AprilTag (`tag_id`, `tag_size`, 36h11) in
+the colour images (`rgb_topic` + its camera_info) anchors the object frame at the start and, after
+every motion, measures the grasp reached (feedback.TagGrasp); a motion that ends off its planned
+grasp is followed by a new plan from the measured grasp through the planner service (`plan_service`:
+the stored graph is reused, no cloud sent), and a last corrective plan runs while the end is off the
+desired grasp (feedback.LoopSettings: `replan_tol_m`, `replan_tol_pct`, `goal_tol_m`,
+`goal_tol_pct`, `max_replans`, `max_corrections`). Each detection is published on `~/tag_pose`
+(PoseStamped in the camera's frame, as apriltag_ros gives the tag pose). Without a tag in view the
+motions count as planned (open loop), and the result says so.
+
+Feedback comes at every phase and after every measurement ("measure"). Cancel stops both arms where
+they are (an empty trajectory: the controllers hold) and reports what was done. A second goal while
+one runs is aborted with a message saying so.
 """
 
 from __future__ import annotations
@@ -22,21 +34,25 @@ import time
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import CameraInfo, Image, JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 import yumi_description as yd
+from dmg_executor import rgb
 from dmg_executor.conversions import grasp_from_msg, grasp_to_msg, motions_from_msgs
-from dmg_executor.exceptions import ExecutorError
+from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import Executor, PhasePlan
+from dmg_executor.feedback import LoopSettings, MotionReport, TagGrasp, run_closed_loop
 from dmg_msgs.action import ExecutePlan
-from dmg_msgs.srv import ManageGraphs
+from dmg_msgs.srv import ManageGraphs, PlanInHand
+from dmg_perception.camera import Camera
 from dmg_planner.exceptions import PlannerError
-from dmg_planner.geometry import err_o_percent, err_p
+from dmg_planner.geometry import err_o_percent, err_p, matrix_to_quat
 from dmg_planner.grasp import Grasp
 from dmg_planner.pointcloud2 import msg_to_cloud
 
@@ -54,10 +70,17 @@ class ExecutorNode(Node):
             "holder": "right", "pusher": "left", "planner_graphs_service": "/dmg_planner/manage_graphs",
             "grasp_tol_m": 0.005, "grasp_tol_deg": 5.0, "success_err_p_m": 0.01, "success_err_o_pct": 10.0,
             "joint_tol": 0.02, "settle_s": 1.0, "joint_state_wait_s": 10.0,
+            "closed_loop": True, "tag_id": 0, "tag_size": 0.03, "tag_family": "36h11",
+            "rgb_topic": "/kinect/rgb/image_raw", "rgb_info_topic": "/kinect/rgb/camera_info",
+            "image_wait_s": 3.0, "plan_service": "/dmg_planner/plan", "replan_timeout_s": 20.0,
+            "replan_tol_m": LoopSettings.replan_tol_m, "replan_tol_pct": LoopSettings.replan_tol_pct,
+            "goal_tol_m": LoopSettings.goal_tol_m, "goal_tol_pct": LoopSettings.goal_tol_pct,
+            "max_replans": LoopSettings.max_replans, "max_corrections": LoopSettings.max_corrections,
         }.items():  # fmt: skip
             self.declare_parameter(k, v)
         self.p = lambda k: self.get_parameter(k).value  # noqa: E731
         self.core = Executor.from_config(holder=self.p("holder"), pusher=self.p("pusher"))
+        self._fk_data = self.core.arms.model.createData()
         self.arm_names = [n for s in yd.SIDES for n in yd.ARM_JOINTS[s]]
         self._q: np.ndarray | None = None
         self._q_lock = threading.Lock()
@@ -74,6 +97,14 @@ class ExecutorNode(Node):
         self.graphs = self.create_client(
             ManageGraphs, self.p("planner_graphs_service"), callback_group=actions
         )
+        self.planner = self.create_client(PlanInHand, self.p("plan_service"), callback_group=actions)
+        self._image: tuple[float, np.ndarray, str] | None = None  # (received [monotonic s], rgb, frame)
+        self._camera: Camera | None = None
+        self.create_subscription(Image, self.p("rgb_topic"), self.on_image, 2, callback_group=sensors)
+        self.create_subscription(
+            CameraInfo, self.p("rgb_info_topic"), self.on_camera_info, 2, callback_group=sensors
+        )
+        self.pub_tag = self.create_publisher(PoseStamped, "~/tag_pose", 10)
         self.server = ActionServer(
             self, ExecutePlan, "~/execute", execute_callback=self.execute, goal_callback=lambda g: GoalResponse.ACCEPT,
             cancel_callback=lambda h: CancelResponse.ACCEPT, callback_group=actions,
@@ -101,6 +132,32 @@ class ExecutorNode(Node):
         with self._q_lock:
             return None if self._q is None else self._q.copy()
 
+    def on_camera_info(self, msg: CameraInfo) -> None:
+        k = list(msg.k)
+        if msg.width > 0 and msg.height > 0 and k[0] > 0 and k[4] > 0 and all(np.isfinite(k)):
+            self._camera = Camera(int(msg.width), int(msg.height), k[0], k[4], k[2], k[5])
+        else:
+            self.get_logger().warning(
+                "colour camera_info without intrinsics ignored", throttle_duration_sec=5.0
+            )
+
+    def on_image(self, msg: Image) -> None:
+        channels = {"rgb8": 3, "bgr8": 3, "mono8": 1}.get(msg.encoding)
+        if (
+            channels is None
+            or len(msg.data) != msg.height * msg.width * channels
+            or msg.step != msg.width * channels
+        ):
+            self.get_logger().warning(
+                f"colour image ignored: encoding {msg.encoding!r}, {msg.width} x {msg.height}, "
+                f"{len(msg.data)} bytes (rgb8, bgr8 or mono8, unpadded)", throttle_duration_sec=5.0,
+            )  # fmt: skip
+            return
+        image = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, channels)
+        image = {"rgb8": image, "bgr8": image[..., ::-1], "mono8": np.repeat(image, 3, axis=2)}[msg.encoding]
+        with self._q_lock:
+            self._image = (time.monotonic(), np.ascontiguousarray(image), msg.header.frame_id)
+
     # ---------- the action ----------
 
     def execute(self, handle):
@@ -123,33 +180,104 @@ class ExecutorNode(Node):
         goal = handle.request
         motions, Gi, Gd, cloud, q0 = self._checked(goal)
         self._feedback(handle, 0, len(motions), "plan", Gi, Gd)
-        plan = self.core.plan(q0, motions, Gi, cloud)
-        self._send_gripper(self.core.pusher, 0.0)
-        done: list[PhasePlan] = []
-        for ph in plan.phases:
-            self._feedback(handle, ph.motion_index, len(motions), ph.phase.value, ph.grasp, Gd)
-            if handle.is_cancel_requested or not self._run(ph, handle):
-                self._hold()
-                break
-            done.append(ph)
-        reached = done[-1].grasp if done else Gi
-        n_done = len({ph.motion_index for ph in done if ph.phase.value == "retreat"})
+        eye, why_open = self._anchor(q0)
+        known = {"G": Gi}
+
+        def on_phase(index: int, total: int, ph: PhasePlan) -> None:
+            self._feedback(handle, index, total, ph.phase.value, known["G"], Gd)
+
+        def on_motion(r: MotionReport) -> None:
+            known["G"] = r.measured or r.planned
+            self._feedback(handle, r.index, r.index + 1, "measure", known["G"], Gd)
+
+        def sense() -> Grasp:
+            if eye is None:
+                raise TagNotVisible(int(self.p("tag_id")), str(self.p("tag_family")), ())
+            return self._measure(eye)
+
+        settings = LoopSettings(**{k: self.p(k) for k in (
+            "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
+        )})  # fmt: skip
+        loop = run_closed_loop(
+            self.core, _RosRobot(self), motions, Gi, Gd, cloud, sense,
+            lambda G, D: self._replan(goal.object_id, G, D), settings, on_phase, on_motion,
+            should_stop=lambda: handle.is_cancel_requested,
+        )  # fmt: skip
+        reached = loop.reached
         self.grasps[goal.object_id] = reached
-        result.reached_grasp, result.motions_done = grasp_to_msg(reached), n_done
+        result.reached_grasp, result.motions_done = grasp_to_msg(reached), loop.motions_done
         result.err_p = err_p(reached.g1, reached.g2, Gd.g1, Gd.g2)
         result.err_o_percent = err_o_percent(reached.q_wxyz, Gd.q_wxyz)
-        if handle.is_cancel_requested:
-            result.message = f"cancelled after {n_done} of {len(motions)} motions; both arms stopped"
+        if loop.stopped:
+            result.message = f"cancelled after {loop.motions_done} motions; both arms stopped"
             handle.canceled()
             return result
         ok = result.err_p <= self.p("success_err_p_m") and result.err_o_percent <= self.p("success_err_o_pct")
-        result.success = n_done == len(motions) and ok
-        result.message = (
-            f"{n_done} of {len(motions)} motions executed (open loop); err_p {100 * result.err_p:.2f} cm, "
-            f"err_o {result.err_o_percent:.1f} %"
-        )
+        result.success = loop.motions_done >= len(motions) and ok and loop.left == 0
+        result.message = loop.message + (f" (open loop: {why_open})" if why_open else "")
         handle.succeed()
         return result
+
+    def _anchor(self, q0: np.ndarray) -> tuple[TagGrasp | None, str]:
+        """The tag anchored at the initial grasp, or (None, why the loop stays open)."""
+        if not self.p("closed_loop"):
+            return None, "closed_loop is off"
+        try:
+            image, frame, q = self._fresh_image(time.monotonic())
+            camera = self._camera
+            eye = TagGrasp(
+                self.core, camera, lambda q: rgb.world_T_color(self.core.arms.model, self._fk_data, q),
+                int(self.p("tag_id")), float(self.p("tag_size")), str(self.p("tag_family")),
+            )  # fmt: skip
+            eye.anchor(image, q)
+        except ExecutorError as e:
+            return None, str(e)
+        self._publish_tag(eye, frame)
+        return eye, ""
+
+    def _fresh_image(self, after: float) -> tuple[np.ndarray, str, np.ndarray]:
+        """(rgb image, its frame, q) of the first colour image received after `after` [monotonic s]."""
+        deadline = time.monotonic() + float(self.p("image_wait_s"))
+        while time.monotonic() < deadline:
+            with self._q_lock:
+                got = self._image
+            if got is not None and got[0] > after and self._camera is not None:
+                return got[1], got[2], self.q()
+            time.sleep(0.02)
+        raise TagNotVisible(int(self.p("tag_id")), str(self.p("tag_family")), ())
+
+    def _measure(self, eye: TagGrasp) -> Grasp:
+        """The grasp measured in the first image taken after the arms came to rest."""
+        image, frame, q = self._fresh_image(time.monotonic())
+        G = eye.measure(image, q)
+        self._publish_tag(eye, frame)
+        return G
+
+    def _publish_tag(self, eye: TagGrasp, frame: str) -> None:
+        T = eye.last.camera_T_tag
+        msg = PoseStamped()
+        msg.header.stamp, msg.header.frame_id = self.get_clock().now().to_msg(), frame
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in T[:3, 3])
+        w, x, y, z = matrix_to_quat(T[:3, :3])
+        msg.pose.orientation.w, msg.pose.orientation.x = float(w), float(x)
+        msg.pose.orientation.y, msg.pose.orientation.z = float(y), float(z)
+        self.pub_tag.publish(msg)
+
+    def _replan(self, object_id: str, G: Grasp, Gd: Grasp):
+        """Motions from G to Gd on the planner's stored graph of object_id (no cloud sent)."""
+        if not self.planner.wait_for_service(timeout_sec=2.0):
+            raise ExecutorError(f"the planner's {self.p('plan_service')} service is not available")
+        request = PlanInHand.Request(object_id=object_id, criterion=PlanInHand.Request.CRITERION_SHORTEST)
+        request.initial_grasp, request.desired_grasp = grasp_to_msg(G), grasp_to_msg(Gd)
+        done = threading.Event()
+        future = self.planner.call_async(request)
+        future.add_done_callback(lambda f: done.set())
+        if not done.wait(float(self.p("replan_timeout_s"))) or future.result() is None:
+            raise ExecutorError(f"the planner did not answer within {self.p('replan_timeout_s')} s")
+        answer = future.result()
+        if not answer.success:
+            raise PlannerError(f"the planner found no plan from the measured grasp: {answer.message}")
+        return motions_from_msgs(answer.motions)
 
     def _checked(self, goal):
         """(motions, Gi, Gd, cloud, q0) of a goal that can run; ValueError / ExecutorError says why not."""
@@ -206,14 +334,13 @@ class ExecutorNode(Node):
 
     # ---------- talking to the controllers ----------
 
-    def _run(self, ph: PhasePlan, handle) -> bool:
+    def _run(self, traj, should_stop) -> bool:
         """Send one phase to the arms controller and wait until the joints reach its end (False: cancelled)."""
-        traj = ph.trajectory
         self.pub_arms.publish(self._trajectory_msg(traj))
         end = traj.sample(traj.duration)[0][self.core.arms.arm_q_idx]
         t_end = time.monotonic() + traj.duration
         while True:
-            if handle.is_cancel_requested:
+            if should_stop():
                 return False
             q, now = self.q(), time.monotonic()
             reached = q is not None and np.max(np.abs(q[self.core.arms.arm_q_idx] - end)) < self.p(
@@ -223,8 +350,7 @@ class ExecutorNode(Node):
                 return True
             if now > t_end + float(self.p("settle_s")):
                 raise ExecutorError(
-                    f"motion {ph.motion_index}, phase {ph.phase.value}: the arms did not reach the phase's end "
-                    f"within {self.p('settle_s')} s of its {traj.duration:.2f} s"
+                    f"the arms did not reach the end of a {traj.duration:.2f} s phase within {self.p('settle_s')} s"
                 )
             time.sleep(0.01)
 
@@ -248,6 +374,26 @@ class ExecutorNode(Node):
     def _hold(self) -> None:
         """Both arms stop where they are: an empty trajectory makes the controller hold."""
         self.pub_arms.publish(JointTrajectory(joint_names=self.arm_names))
+
+
+class _RosRobot:
+    """The robot behind ros2_control, as executor.Robot: the node's joint states and controller topics."""
+
+    def __init__(self, node: ExecutorNode) -> None:
+        self.node = node
+
+    def joint_positions(self) -> np.ndarray:
+        return self.node.q()
+
+    def run(self, trajectory, should_stop) -> bool:
+        return self.node._run(trajectory, should_stop)
+
+    def set_opening(self, side: str, opening: float) -> float:
+        self.node._send_gripper(side, opening)
+        return opening
+
+    def hold(self) -> None:
+        self.node._hold()
 
 
 def _duration(t: float) -> Duration:

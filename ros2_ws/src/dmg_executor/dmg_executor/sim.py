@@ -160,8 +160,13 @@ class PushSim:
         self.q = self.arms.check_q(self.q).copy()
         self.mesh = self.shape.mesh()
         slip = self.slip if self.slip is not None else SlipModel.exact()
-        self.obj = HeldObject.from_config(self.mesh, self.H_T_mesh, slip=slip)
-        self.q = self.arms.with_finger(self.q, self.holder, self.obj.opening / 2)
+        grippers = {}  # the robot's own grippers (the YuMi's: gripper.yaml, HeldObject's default)
+        if not self.arms.robot.is_yumi:
+            grippers = dict(
+                config=self.arms.gripper(self.holder), pusher_config=self.arms.gripper(self.pusher)
+            )
+        self.obj = HeldObject.from_config(self.mesh, self.H_T_mesh, slip=slip, **grippers)
+        self.q = self.arms.with_opening(self.q, self.holder, self.obj.opening)
         self.H_T_mesh0 = self.obj.H_T_mesh.copy()
         self.t = 0.0
         self.log: list[tuple[float, bool, bool]] = []  # (t, in contact, held) per tick
@@ -190,7 +195,7 @@ class PushSim:
         self.q = self.arms.check_q(q).copy()
         world_T_H = self.arms.tcp_pose(self.q, self.holder)
         world_T_P = self.arms.tcp_pose(self.q, self.pusher)
-        res = self.obj.step(np.linalg.inv(world_T_H) @ world_T_P, 2 * self.arms.finger(self.q, self.pusher))
+        res = self.obj.step(np.linalg.inv(world_T_H) @ world_T_P, self.arms.opening(self.q, self.pusher))
         self.t += 1.0 / self.rate
         self.log.append((self.t, res.in_contact, res.held))
 
@@ -211,12 +216,52 @@ class PushSim:
         """
         if side == self.holder:
             opening = max(opening, self.obj.opening)
-        target = opening / 2
+        target = (opening - self.arms.closed_opening(side)) / 2
         now = self.arms.finger(self.q, side)
         n = max(1, int(np.ceil(abs(target - now) / (speed / self.rate))))
         for k in range(1, n + 1):
             self.tick(self.arms.with_finger(self.q, side, now + (target - now) * k / n))
-        return 2 * self.arms.finger(self.q, side)
+        return self.arms.opening(self.q, side)
 
     def hold(self) -> None:
         """Stop where the arms are (a kinematic robot is at rest at once)."""
+
+
+class TagView:
+    """The Kinect's colour camera looking at a PushSim: the object's AprilTag glued where the camera
+    sees the object at the start (rgb.place_tag, clear of the robot), and colour images rendered on
+    demand (rgb.render_rgb: the robot's links, the true mesh with the tag's texture, image noise)."""
+
+    def __init__(
+        self, sim: PushSim, tag_id: int = 0, size: float = 0.03, scale: float = 1.0, blur: float = 0.0
+    ):
+        """Raises TagError when no face the camera sees has room for the tag."""
+        from dmg_executor import rgb
+        from dmg_executor.tag import Tag
+
+        self.sim, self.blur = sim, float(blur)
+        self.model, self.collision_model, _ = yd.load_models()
+        self.data = self.model.createData()
+        self.camera = rgb.color_camera(scale=scale)
+        world_T_mesh = sim.world_T_mesh()
+        cam = np.linalg.inv(world_T_mesh) @ self.world_T_camera()
+        occluders = rgb.robot_occluders(self.shapes(), world_T_mesh)
+        mesh_T_tag = rgb.place_tag(sim.mesh, cam[:3, 3], size, occluders=occluders, camera_in_mesh=cam[:3, 3])
+        self.tag = Tag(int(tag_id), float(size), mesh_T_tag)
+
+    def world_T_camera(self) -> np.ndarray:
+        """The colour camera's optical frame in the world now (forward kinematics)."""
+        from dmg_executor import rgb
+
+        return rgb.world_T_color(self.model, self.data, self.sim.q)
+
+    def shapes(self):
+        return yd.link_shapes(self.model, self.collision_model, self.sim.q, skip_links=yd.CAMERA_LINKS)
+
+    def image(self, rng: np.random.Generator | None = None) -> np.ndarray:
+        """An rgb8 image (H, W, 3) of the scene now, with image noise (and Gaussian blur of `blur` px)."""
+        from dmg_executor import rgb
+
+        objects = [(self.sim.mesh, self.sim.world_T_mesh(), self.tag)]
+        camera_T_world = np.linalg.inv(self.world_T_camera())
+        return rgb.render_rgb(self.camera, camera_T_world, self.shapes(), objects, rng=rng, blur=self.blur)

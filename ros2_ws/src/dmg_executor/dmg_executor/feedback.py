@@ -1,0 +1,237 @@
+"""The closed loop: after every motion the AprilTag says which grasp was reached, and the plan is
+corrected from there (issue 13).
+
+- `TagGrasp` measures the grasp held now from a colour image: the object frame O is anchored once,
+  at the start (the tag's pose in the holding tcp at the initial grasp, `tag.anchor`); after a
+  motion the tag and forward kinematics give O_T_H, the grasp reached (g1, g2, Q in O), and the
+  holding gripper's opening its width (`tag.grasp_from_tag`, planar: the grip's own freedoms).
+- `run_closed_loop` executes a plan one motion at a time. Before anything moves, every remaining
+  push is planned from the grasp known now (a push that cannot be planned stops the loop with the
+  arms at rest). After each motion the grasp is measured; when it is off the motion's planned grasp
+  by more than a tolerance (measured with the pusher back where it waited at the start, out of the
+  camera's view), the planner is asked again from the measured grasp to the desired one
+  (`replan`: through the planner service the stored graph is reused, no cloud sent) and the loop
+  goes on with the new motions. At the end, while the measured grasp is off the desired one by more
+  than the goal tolerance, a last corrective plan is asked for and executed (at most
+  `max_corrections` times). Without a tag in view a motion counts as planned (open loop) and says so.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dmg_executor.exceptions import ExecutorError, TagNotVisible
+from dmg_executor.executor import ExecutionPlan, Executor, PhasePlan, Robot
+from dmg_executor.tag import anchor, find_tag, grasp_from_tag
+from dmg_planner.cloud import ObjectCloud
+from dmg_planner.exceptions import PlannerError
+from dmg_planner.geometry import err_o_percent, err_p
+from dmg_planner.grasp import Grasp
+from dmg_planner.motions import Motion
+
+
+@dataclass
+class LoopSettings:
+    """Tolerances of the closed loop [m, % of Huynh's metric's maximum]."""
+
+    replan_tol_m: float = 0.002  # re-plan when a motion ends this far (err_p) off its planned grasp ...
+    replan_tol_pct: float = 1.0  # ... or this far in orientation
+    goal_tol_m: float = 0.002  # a corrective plan at the end while the grasp is this far off Gd ...
+    goal_tol_pct: float = 1.5  # ... or this far in orientation
+    max_replans: int = 3
+    max_corrections: int = 2
+
+    def __post_init__(self):
+        for name in ("replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct"):
+            if not getattr(self, name) > 0:
+                raise ExecutorError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.max_replans < 0 or self.max_corrections < 0:
+            raise ExecutorError("max_replans and max_corrections must be 0 or more")
+
+
+def grasp_errors(G: Grasp, ref: Grasp) -> tuple[float, float]:
+    """(err_p [m], err_o [%]) of G against ref (FACTS.md's definitions)."""
+    return err_p(G.g1, G.g2, ref.g1, ref.g2), err_o_percent(G.q_wxyz, ref.q_wxyz)
+
+
+class TagGrasp:
+    """The grasp held now, measured by the object's AprilTag in a colour image and forward kinematics.
+
+    Args:
+        executor: for the robot model and which side holds.
+        camera: the colour camera's intrinsics (rectified images).
+        world_T_camera: q -> the colour camera's optical frame in the world (forward kinematics).
+        tag_id, tag_size: the object's tag (36h11 by default) and the edge of its black square [m].
+        planar: keep only the grip's own freedoms in the measurement (tag.grasp_from_tag).
+    """
+
+    def __init__(
+        self,
+        executor: Executor,
+        camera,
+        world_T_camera: Callable[[np.ndarray], np.ndarray],
+        tag_id: int,
+        tag_size: float,
+        family: str = "36h11",
+        planar: bool = True,
+    ) -> None:
+        self.arms, self.holder = executor.arms, executor.holder
+        self.camera, self.world_T_camera = camera, world_T_camera
+        self.tag_id, self.tag_size, self.family, self.planar = int(tag_id), float(tag_size), family, planar
+        self.H0_T_tag: np.ndarray | None = None
+        self.last = None  # the last TagDetection
+
+    def _detect(self, image: np.ndarray, q: np.ndarray):
+        self.last = find_tag(image, self.camera, self.tag_id, family=self.family, size=self.tag_size)
+        return self.last.camera_T_tag, self.world_T_camera(q), self.arms.tcp_pose(q, self.holder)
+
+    def anchor(self, image: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Fix the object frame: the tag's pose in the holding tcp now (the initial grasp). Returns it.
+
+        Raises TagNotVisible when the tag is not in the image."""
+        self.H0_T_tag = anchor(*self._detect(image, q))
+        return self.H0_T_tag
+
+    def measure(self, image: np.ndarray, q: np.ndarray) -> Grasp:
+        """The grasp held at q, seen in image. Raises TagNotVisible, or ExecutorError before anchor()."""
+        if self.H0_T_tag is None:
+            raise ExecutorError("the tag has not been anchored: call anchor() at the initial grasp first")
+        camera_T_tag, world_T_camera, world_T_H = self._detect(image, q)
+        opening = 2 * self.arms.finger(q, self.holder)
+        return grasp_from_tag(camera_T_tag, world_T_camera, world_T_H, self.H0_T_tag, opening, self.planar)
+
+
+@dataclass
+class MotionReport:
+    """One motion the loop executed."""
+
+    index: int  # 0-based, over everything executed (corrections included)
+    kind: str  # "rotation" or "translation"
+    stage: str  # "plan", "replan" or "correction": where the motion came from
+    planned: Grasp  # where it should have led from the grasp known before it
+    measured: Grasp | None  # where the tag says it led (None: no tag in view)
+    deviation_m: float  # err_p of the grasp known after it against `planned`
+    deviation_pct: float
+    err_p_m: float  # of the grasp known after it against the desired grasp
+    err_o_pct: float
+
+
+@dataclass
+class LoopResult:
+    """What the closed loop did."""
+
+    reached: Grasp  # the last measured grasp (or planned, where no tag was seen)
+    measured: bool  # whether `reached` was measured
+    motions_done: int
+    replans: int
+    corrections: int
+    stopped: bool  # cancelled (should_stop) on the way
+    message: str
+    reports: list[MotionReport] = field(default_factory=list)
+    left: int = 0  # motions of the last plan not executed (they could not be planned from the grasp reached)
+
+
+def run_closed_loop(
+    ex: Executor,
+    robot: Robot,
+    motions: list[Motion],
+    Gi: Grasp,
+    Gd: Grasp,
+    cloud: ObjectCloud,
+    sense: Callable[[], Grasp],
+    replan: Callable[[Grasp, Grasp], list[Motion]],
+    settings: LoopSettings | None = None,
+    on_phase: Callable[[int, int, PhasePlan], None] | None = None,
+    on_motion: Callable[[MotionReport], None] | None = None,
+    should_stop: Callable[[], bool] = lambda: False,
+) -> LoopResult:
+    """Execute M with the grasp measured after every motion (see the module's docstring).
+
+    Args:
+        ex: the executor (plans and runs pushes).
+        robot: the robot it drives (the simulator, or ros2_control through executor_node).
+        motions: the plan M from Gi [object frame].
+        Gi, Gd: the grasp held now and the desired grasp [object frame].
+        cloud: the cloud M was planned on (the executor's collision object).
+        sense: the grasp held now, measured (TagGrasp.measure on a fresh image); raises TagNotVisible.
+        replan: (grasp now, Gd) -> motions from the grasp now (the planner); raises PlannerError or
+            ExecutorError when it finds none.
+        on_phase: called with (motion index, motions known so far, phase) before every phase runs.
+        on_motion: called with each motion's report once it is done and measured.
+        should_stop: True stops the robot where it is (cancel).
+
+    Raises:
+        PushPlanningError: the first plan's pushes cannot be planned (nothing has moved).
+    """
+    s = settings or LoopSettings()
+    q_rest = robot.joint_positions()  # where the pusher waits between motions
+    G, measured, remaining, stage = Gi, False, list(motions), "plan"
+    done, replans, corrections, reports, message = 0, 0, 0, [], ""
+    while True:
+        if not remaining:
+            e_p, e_o = grasp_errors(G, Gd)
+            close = e_p <= s.goal_tol_m and e_o <= s.goal_tol_pct
+            if close or not measured or corrections >= s.max_corrections:
+                break
+            try:
+                remaining, stage = list(replan(G, Gd)), "correction"
+            except (PlannerError, ExecutorError) as e:
+                message = f"no corrective plan from the measured grasp: {e}"
+                break
+            if not remaining:
+                break
+            corrections += 1
+        try:  # every remaining push, from the grasp known now, before anything moves
+            ep = ex.plan(robot.joint_positions(), remaining, G, cloud)
+        except ExecutorError as e:
+            if done == 0:
+                raise
+            message = (
+                f"stopped after {done} motions: the rest cannot be executed from the measured grasp: {e}"
+            )
+            break
+        first = [ph for ph in ep.phases if ph.motion_index == 0]
+        index = done
+
+        def feedback(ph: PhasePlan, index: int = index, total: int = done + len(remaining)) -> None:
+            if on_phase is not None:
+                on_phase(index, total, ph)
+
+        ran = ex.run(
+            robot, ExecutionPlan(ep.pushes[:1], first, ep.q_start, ep.world_T_O), feedback, should_stop
+        )
+        if len(ran) < len(first):
+            stopped = f"stopped after {done} motions"
+            return LoopResult(G, measured, done, replans, corrections, True, stopped, reports, len(remaining))
+        m, planned = remaining.pop(0), ep.pushes[0].after
+        done += 1
+        ex.park(robot, q_rest, planned)  # the pusher out of the camera's view of the tag
+        try:
+            G, measured = sense(), True
+        except TagNotVisible:
+            G, measured = planned, False
+        dev = grasp_errors(G, planned)
+        report = MotionReport(
+            index, m.type, stage, planned, G if measured else None, *dev, *grasp_errors(G, Gd)
+        )
+        reports.append(report)
+        if on_motion is not None:
+            on_motion(report)
+        off = dev[0] > s.replan_tol_m or dev[1] > s.replan_tol_pct
+        if remaining and measured and off and replans < s.max_replans:
+            try:
+                remaining, stage = list(replan(G, Gd)), "replan"
+                replans += 1
+            except (PlannerError, ExecutorError):
+                pass  # go on with the old plan from the measured grasp
+    e_p, e_o = grasp_errors(G, Gd)
+    how = "measured by the tag" if measured else "as planned (no tag in view)"
+    summary = (
+        f"{done} motions ({replans} replans, {corrections} corrections); grasp {how}: "
+        f"err_p {100 * e_p:.2f} cm, err_o {e_o:.2f} %"
+    )
+    message = f"{summary}. {message}".strip()
+    return LoopResult(G, measured, done, replans, corrections, False, message, reports, len(remaining))

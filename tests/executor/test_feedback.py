@@ -1,0 +1,103 @@
+"""The closed loop in the sim: the tag measures the grasp reached, and the loop corrects a slip that
+open loop leaves (feedback.run_closed_loop, TagGrasp, sim.TagView)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from tag_scene import H_T_MESH
+
+from dmg_executor.arms import DualArm
+from dmg_executor.exceptions import ExecutorError, TagNotVisible
+from dmg_executor.executor import Executor
+from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, run_closed_loop
+from dmg_executor.sim import HOLD_ARMS, PushSim, TagView
+from dmg_executor.world import SlipModel
+from dmg_perception.shapes import make_box
+from dmg_planner.cloud import ObjectCloud
+from dmg_planner.exceptions import PlannerError
+from dmg_planner.grasp import Grasp
+from dmg_planner.planner import new_dmg, plan
+
+BOX = (0.0892, 0.0731, 0.0300)  # the gelatin box held across its 30 mm, its top face to the camera (tag_scene)
+GI = Grasp([0, -0.015, 0], [0, 0.015, 0], [1, 0, 0, 0])
+GD = Grasp([0.02, -0.015, 0], [0.02, 0.015, 0], [1, 0, 0, 0])  # the grasp slid 2 cm along +x
+SLIP = dict(share_min=0.4, share_max=0.4, turn_std=0.0, noise_std_m=0.0, noise_std_rad=0.0)  # 40 % lost
+
+
+@pytest.fixture(scope="module")
+def setup():
+    arms = DualArm.from_config()
+    shape = make_box(*BOX)
+    P, N = shape.sample_surface(8000, rng=0)
+    cloud = ObjectCloud(P @ H_T_MESH[:3, :3].T + H_T_MESH[:3, 3], N @ H_T_MESH[:3, :3].T)  # in O
+    q0 = arms.configuration(right=HOLD_ARMS["right"], left=HOLD_ARMS["left"])
+    dmg = new_dmg(cloud)
+    first = plan(dmg, GI, GD, "shortest")
+    assert first.success, first.message
+    return Executor(arms), shape, cloud, q0, dmg, first.motions
+
+
+def replanner(dmg):
+    def replan(G, Gd):
+        r = plan(dmg, G, Gd, "shortest")  # the same graph, reused
+        if not r.success:
+            raise PlannerError(r.message)
+        return r.motions
+
+    return replan
+
+
+def test_closed_loop_corrects_a_slip_that_open_loop_leaves(setup):
+    """40 % of every push slips away. Open loop ends about 8 mm short; the closed loop measures the
+    grasp with the tag (agreeing with the sim's truth within 0.5 mm), asks for a corrective plan on
+    the same graph and ends within its 2 mm goal tolerance. Catches a loop that does not correct (no
+    corrective plan at the end, or one from the planned instead of the measured grasp: it would
+    think it had arrived) and a tag measurement in the wrong frame."""
+    ex, shape, cloud, q0, dmg, motions = setup
+    open_sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel(**SLIP))
+    ex.run(open_sim, ex.plan(q0, motions, GI, cloud))
+    open_err = grasp_errors(open_sim.grasp(), GD)[0]
+    assert open_err > 0.005, open_err
+
+    sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel(**SLIP))
+    view = TagView(sim)
+    rng = np.random.default_rng(0)
+    eye = TagGrasp(ex, view.camera, lambda q: view.world_T_camera(), view.tag.id, view.tag.size)
+    eye.anchor(view.image(rng), sim.q)
+    seen = []
+
+    def sense():
+        G = eye.measure(view.image(rng), sim.q)
+        seen.append((grasp_errors(G, sim.grasp())[0]))
+        return G
+
+    loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, sense, replanner(dmg), LoopSettings())
+    truth = grasp_errors(sim.grasp(), GD)
+    assert sim.held and loop.corrections >= 1 and loop.measured, loop.message
+    assert max(seen) < 0.0005, seen
+    assert truth[0] < 0.0025 and truth[0] < open_err / 2, (truth, open_err, loop.message)
+    assert truth[1] < 1.5, truth
+
+
+def test_without_the_tag_the_loop_runs_open_and_says_so(setup):
+    """No tag in view: every motion counts as planned, nothing is corrected, the result says so."""
+    ex, shape, cloud, q0, dmg, motions = setup
+    sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
+
+    def blind():
+        raise TagNotVisible(0, "36h11", ())
+
+    loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, blind, replanner(dmg))
+    assert not loop.measured and loop.corrections == 0 and loop.replans == 0
+    assert loop.motions_done == len(motions) and "no tag in view" in loop.message
+    assert grasp_errors(loop.reached, GD)[0] < 1e-6  # the planned grasp
+
+
+def test_measuring_before_anchoring_and_bad_settings_are_refused(setup):
+    ex = setup[0]
+    eye = TagGrasp(ex, None, lambda q: np.eye(4), 0, 0.03)
+    with pytest.raises(ExecutorError, match="anchored"):
+        eye.measure(np.zeros((4, 4, 3), np.uint8), setup[3])
+    with pytest.raises(ExecutorError, match="positive"):
+        LoopSettings(goal_tol_m=0.0)
