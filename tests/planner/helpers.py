@@ -7,6 +7,7 @@ import open3d as o3d
 
 from dmg_perception.shapes import make_box, sample_mesh
 from dmg_planner.cloud import ObjectCloud
+from dmg_planner.grasp import Grasp
 
 # gelatin-box sizes; the object frame grasps across its 30 mm side, which lies along y
 BOX = (0.0892, 0.0300, 0.0731)
@@ -30,3 +31,14 @@ def prism_cloud(profile_xz: list[tuple[float, float]], thickness: float, n: int 
     c = V.mean(axis=0)
     N = N * np.sign(np.sum(N * (P - c), axis=1, keepdims=True))  # convex: outward is away from the centre
     return ObjectCloud(P, N)
+
+
+def uncertain_patch_box() -> tuple[ObjectCloud, Grasp, Grasp]:
+    """The box with an uncertain patch (f 0.05) on both faces across the straight way from Gi to Gd."""
+    base = box_cloud(8000)
+    P = base.points
+    patch = (np.abs(P[:, 0]) < 0.012) & (np.abs(P[:, 2]) < 0.012)
+    cloud = ObjectCloud(P, base.normals, np.where(patch, 0.05, 0.9))
+    Gi = Grasp([-0.025, -0.015, 0.0], [-0.025, 0.015, 0.0], [1, 0, 0, 0])
+    Gd = Grasp([0.025, -0.015, 0.0], [0.025, 0.015, 0.0], [1, 0, 0, 0])
+    return cloud, Gi, Gd

@@ -16,7 +16,7 @@ from dmg_planner.planner import new_dmg, plan
 from dmg_planner.replay import replay
 from dmg_planner.search import search
 
-from .helpers import BOX, box_cloud, prism_cloud
+from .helpers import BOX, box_cloud, prism_cloud, uncertain_patch_box
 
 Y = np.array([0.0, 1.0, 0.0])
 
@@ -190,12 +190,7 @@ def test_a_pure_rotation_needs_no_translation(box):
 
 
 def test_certainty_criterion_avoids_an_uncertain_patch():
-    base = box_cloud(8000)
-    P = base.points
-    patch = (np.abs(P[:, 0]) < 0.012) & (np.abs(P[:, 2]) < 0.012)  # across the straight way, both faces
-    cloud = ObjectCloud(P, base.normals, np.where(patch, 0.05, 0.9))
-    Gi = Grasp([-0.025, -0.015, 0.0], [-0.025, 0.015, 0.0], [1, 0, 0, 0])
-    Gd = Grasp([0.025, -0.015, 0.0], [0.025, 0.015, 0.0], [1, 0, 0, 0])
+    cloud, Gi, Gd = uncertain_patch_box()  # the patch lies across the straight way, on both faces
     dmg = new_dmg(cloud)
     task = dmg.add_task(Gi, Gd)
     dmg.grow(task, solved=lambda: False, max_it=300)  # a graph that covers the faces around the patch

@@ -2,16 +2,23 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import pytest
 
 from dmg_msgs.msg import Grasp as GraspMsg
+from dmg_msgs.msg import InHandMotion
 from dmg_msgs.srv import ManageGraphs, PlanInHand
 from dmg_planner.geometry import axis_angle_matrix, matrix_to_quat
+from dmg_planner.graph_file import write_graph
 from dmg_planner.grasp import Grasp
+from dmg_planner.params import DMGParams
+from dmg_planner.planner import new_dmg, plan, working_copy
 from dmg_planner.planner_node import grasp_to_msg
 from dmg_planner.pointcloud2 import arrays_to_msg, msg_to_arrays
 
-from .helpers import box_cloud
+from .helpers import box_cloud, uncertain_patch_box
 
 PLAN = "/dmg_planner/plan"
 GRAPHS = "/dmg_planner/manage_graphs"
@@ -92,3 +99,54 @@ def test_plan_reuse_restart_and_bad_requests(launch_node, call, tmp_path):
     # a new cloud of the known object updates the stored graph instead of starting over
     updated = call(PlanInHand, PLAN, request("box", box_cloud(5000, seed=3)))
     assert updated.success and updated.stats.reused and updated.stats.nodes >= 0.8 * after.stats.nodes
+
+
+def test_the_certainty_criterion_reaches_the_search_and_overrides_stay_with_their_request(
+    launch_node, call, tmp_path
+):
+    """Planted bugs caught: the request's criterion ignored (always the shortest path) or mapped the
+    wrong way; a request's parameter overrides left on the stored graph (its file's header, the
+    next request) or on the node's parameters (the next request plans with max_it=1)."""
+    cloud, Gi, Gd = uncertain_patch_box()
+    dmg = new_dmg(cloud)  # grown over the whole box: a way around the patch exists
+    dmg.grow(dmg.add_task(Gi, Gd), solved=lambda: False, max_it=300)
+    (tmp_path / "exports").mkdir()
+    with open(tmp_path / "exports" / "patch.dmg.npz", "wb") as f:
+        write_graph(dmg, f)
+    launch_node(
+        ["planner_node", "--ros-args", "-p", f"graph_dir:={tmp_path}"], ready_service=(PlanInHand, PLAN)
+    )
+    load = ManageGraphs.Request(operation=ManageGraphs.Request.LOAD, object_id="patch", path="patch")
+    assert call(ManageGraphs, GRAPHS, load).success
+
+    answers = {}
+    for criterion in (PlanInHand.Request.CRITERION_SHORTEST, PlanInHand.Request.CRITERION_CERTAINTY):
+        req = request("patch", None, Gi, Gd)
+        req.criterion = criterion
+        answers[criterion] = call(PlanInHand, PLAN, req)
+        assert answers[criterion].success and answers[criterion].stats.reused, answers[criterion].message
+    short, sure = (
+        answers[PlanInHand.Request.CRITERION_SHORTEST],
+        answers[PlanInHand.Request.CRITERION_CERTAINTY],
+    )
+    assert len(short.motions) == 1  # straight across the patch
+    core = plan(working_copy(dmg), Gi, Gd, "certainty")  # around it: 10 motions
+    assert len(sure.motions) == len(core.motions) > 1
+    for m, c in zip(sure.motions, core.motions, strict=True):
+        if c.type == "rotation":
+            assert m.type == InHandMotion.ROTATION and m.angle == pytest.approx(c.angle)
+        else:
+            assert m.type == InHandMotion.TRANSLATION
+            assert [m.finger1.x, m.finger1.y, m.finger1.z] == pytest.approx(c.finger1, abs=1e-9)
+    assert sure.certainty == pytest.approx(core.certainty)
+
+    # overrides: max_it=1 and a wider zeta for one request only
+    once = request("box", box_cloud(3000))
+    once.parameter_names, once.parameter_values = ["max_it", "zeta"], [1.0, 0.005]
+    first = call(PlanInHand, PLAN, once)
+    assert not first.success and "max_it=1" in first.message, first.message
+    header = json.loads(np.load(tmp_path / "box.dmg.npz")["header"].tobytes())
+    defaults = DMGParams()
+    assert (header["params"]["max_it"], header["params"]["zeta"]) == (defaults.max_it, defaults.zeta)
+    after = call(PlanInHand, PLAN, request("box"))  # no overrides: the node's max_it again
+    assert after.success and after.stats.expansions > 1, after.message
