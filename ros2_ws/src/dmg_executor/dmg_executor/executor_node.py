@@ -265,7 +265,7 @@ class ExecutorNode(Node):
 
     def _replan(self, object_id: str, G: Grasp, Gd: Grasp):
         """Motions from G to Gd on the planner's stored graph of object_id (no cloud sent)."""
-        if not self.planner.wait_for_service(timeout_sec=2.0):
+        if not self.planner.wait_for_service(timeout_sec=10.0):
             raise ExecutorError(f"the planner's {self.p('plan_service')} service is not available")
         request = PlanInHand.Request(object_id=object_id, criterion=PlanInHand.Request.CRITERION_SHORTEST)
         request.initial_grasp, request.desired_grasp = grasp_to_msg(G), grasp_to_msg(Gd)
@@ -301,7 +301,7 @@ class ExecutorNode(Node):
         return motions, Gi, Gd, cloud, q0
 
     def _check_object(self, object_id: str) -> None:
-        if not self.graphs.wait_for_service(timeout_sec=2.0):
+        if not self.graphs.wait_for_service(timeout_sec=10.0):
             raise ExecutorError(f"the planner's {self.p('planner_graphs_service')} service is not available")
         done = threading.Event()
         future = self.graphs.call_async(ManageGraphs.Request(operation=ManageGraphs.Request.LIST))
