@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
 
 from dmg_perception.exceptions import CloudError
 
@@ -26,6 +25,8 @@ def read_cloud(path: str | Path) -> np.ndarray:
     if suffix == ".ply":
         return read_ply(path)[:, :3]
     if suffix == ".pcd":
+        import open3d as o3d  # here only: its import takes about a second
+
         return np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=float)
     raise CloudError(f"{path}: unsupported cloud format {suffix!r}; use .ply, .pcd or .npy")
 

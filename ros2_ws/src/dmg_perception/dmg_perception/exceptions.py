@@ -1,6 +1,8 @@
 """Errors perception raises; each names what was wrong with the input."""
 
-from dmg_perception.shapes import ShapeError
+
+class ShapeError(ValueError):
+    """A shape family or parameter that does not exist or makes no sense (dmg_perception.shapes)."""
 
 
 class PerceptionError(Exception):

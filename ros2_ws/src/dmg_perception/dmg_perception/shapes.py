@@ -14,11 +14,9 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
+from dmg_perception.exceptions import ShapeError
+
 FAMILIES = ("box", "can", "hammer", "spoon")
-
-
-class ShapeError(ValueError):
-    """A shape family or parameter that does not exist or makes no sense."""
 
 
 def _transform(T: np.ndarray, p: np.ndarray) -> np.ndarray:
