@@ -184,8 +184,9 @@ class ObjectCloud:
             return out
         key = along if far_from is None else np.linalg.norm(self.points[idx] - far_from[ray], axis=1)
         order = np.lexsort((key, ray))
-        last = np.r_[ray[order][1:] != ray[order][:-1], True]
-        out[ray[order][last]] = idx[order][last]
+        ray_o = ray[order]
+        last = np.concatenate((ray_o[1:] != ray_o[:-1], [True]))
+        out[ray_o[last]] = idx[order][last]
         return out
 
     def opposite(self, p: np.ndarray, a: np.ndarray, max_opening: float) -> np.ndarray:

@@ -416,8 +416,9 @@ class OnlineDMG:
         A_opp = np.array([self.nodes[pairs[i][0]].p_opp for i in cand])
         X_opp = np.array([self.nodes[pairs[i][1]].p_opp for i in cand])
         t = X - A
-        pp = self.cloud.push_point(np.r_[A, X], np.r_[A_opp, X_opp], np.r_[t, -t])
-        ok = motion_cone_ok(self.cloud, self.params, pp, np.r_[t, -t])
+        tt = np.concatenate((t, -t))
+        pp = self.cloud.push_point(np.concatenate((A, X)), np.concatenate((A_opp, X_opp)), tt)
+        ok = motion_cone_ok(self.cloud, self.params, pp, tt)
         if self.params.pusher_reach:
             starts = [self.nodes[pairs[i][0]] for i in cand] + [self.nodes[pairs[i][1]] for i in cand]
             ok &= self.reach_ok(starts, pp)

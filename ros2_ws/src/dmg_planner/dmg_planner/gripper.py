@@ -60,11 +60,14 @@ class GripperModel:
     min_hits: int = 1  # cloud points needed in the gripper to block an angle (more for noisy clouds)
 
     @classmethod
-    def from_config(cls, contact_tol: float = 0.002, palm_margin: float = 0.002) -> GripperModel:
-        """The YuMi gripper as robots/yumi/config/gripper.yaml describes it."""
+    def from_config(
+        cls, contact_tol: float = 0.002, palm_margin: float = 0.002, config: dict | None = None
+    ) -> GripperModel:
+        """The YuMi gripper as robots/yumi/config/gripper.yaml describes it (or another robot's gripper
+        from a dict of the same keys, e.g. dmg_executor's config/baxter.yaml)."""
         from yumi_description import load_config
 
-        cfg = load_config("gripper")
+        cfg = load_config("gripper") if config is None else config
         keys = ("finger_length", "finger_width", "finger_depth", "max_opening", "min_opening")
         keys += ("palm_width", "palm_depth")
         missing = [k for k in keys if k not in cfg]
@@ -134,11 +137,15 @@ class GripperModel:
         row_p, col_p = np.nonzero(palm)
         row_f, col_f = np.nonzero(finger)
         rp, rf = np.maximum(rho[row_p, col_p], 1e-12), np.maximum(rho[row_f, col_f], 1e-12)
-        beta = np.r_[
-            np.minimum(np.arccos(np.clip(c / rp, -1, 1)), np.arcsin(np.clip(self.palm_width / 2 / rp, 0, 1))),
-            np.arcsin(np.clip(self.finger_width / 2 / rf, 0, 1)),
-        ]
-        row, col = np.r_[row_p, row_f], np.r_[col_p, col_f]
+        beta = np.concatenate(
+            (
+                np.minimum(
+                    np.arccos(np.clip(c / rp, -1, 1)), np.arcsin(np.clip(self.palm_width / 2 / rp, 0, 1))
+                ),
+                np.arcsin(np.clip(self.finger_width / 2 / rf, 0, 1)),
+            )
+        )
+        row, col = np.concatenate((row_p, row_f)), np.concatenate((col_p, col_f))
         free = np.ones((m, n_theta), bool)
         if len(beta) == 0:
             return free
@@ -202,7 +209,7 @@ def theta_runs(free: np.ndarray) -> list[np.ndarray]:
     if not free.any():
         return []
     start = int(np.argmin(free))  # a blocked bin: no run wraps past it
-    d = np.diff(np.r_[0, np.roll(free, -start).astype(np.int8), 0])
+    d = np.diff(np.concatenate(([0], roll_bins(free, (n - start) % n).astype(np.int8), [0])))
     runs = []
     for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
         m = np.zeros(n, bool)
