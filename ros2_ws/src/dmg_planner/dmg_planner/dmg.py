@@ -120,6 +120,9 @@ class OnlineDMG:
         self._A = np.zeros_like(self._P)
         for n in self.nodes:
             self._P[n.id], self._A[n.id] = n.p, n.a
+        # what depends on the cloud, the gripper and its key alone (a grasp's free angles, a face
+        # patch's axis): kept across requests, shared with working copies, never stored
+        self._memo: dict = {}
 
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -127,6 +130,7 @@ class OnlineDMG:
         state.pop("_A", None)
         state.pop("_touched", None)
         state.pop("_fresh", None)
+        state.pop("_memo", None)
         return state
 
     def __setstate__(self, state):
@@ -302,7 +306,13 @@ class OnlineDMG:
         A = np.array([G.line, -G.line])
         R = reference_direction(A)
         P, n_theta = self.cloud.collision_points, self.params.n_theta
-        both = self.gripper.free_angles_many(P, np.array([G.g1, G.g2]), A, R, np.full(2, G.width), n_theta)
+        key = ("free", G.g1.tobytes(), G.g2.tobytes(), n_theta)
+        both = self._memo.get(key)
+        if both is None:
+            both = self.gripper.free_angles_many(
+                P, np.array([G.g1, G.g2]), A, R, np.full(2, G.width), n_theta
+            )
+            self._memo[key] = both
         for a, r, free, sign in zip(A, R, both, (1, -1), strict=True):
             k = self.angle_bin_raw(a, r, G.R[:, 2])
             Theta = next((m for m in theta_runs(free) if m[k]), None)
@@ -614,6 +624,12 @@ class OnlineDMG:
         The patch: cloud points within 2.5 le of p on the same plane (normal within 10 degrees, zeta
         from the plane). Beyond the paper: Sigma_C's y axis is otherwise arbitrary.
         """
+        key = ("patch", p.tobytes(), a.tobytes(), self.params.le, self.params.zeta)
+        if key not in self._memo:
+            self._memo[key] = self._patch_axis(p, a)
+        return self._memo[key]
+
+    def _patch_axis(self, p: np.ndarray, a: np.ndarray) -> np.ndarray | None:
         idx = np.sort(self.cloud.tree.query_ball_point(p, 2.5 * self.params.le))  # not the tree's order
         if len(idx) < 10:
             return None

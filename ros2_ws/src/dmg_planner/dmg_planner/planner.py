@@ -75,14 +75,23 @@ def working_copy(dmg: OnlineDMG) -> OnlineDMG:
         if f.name in ("cloud", "gripper", "params"):
             kw[f.name] = v
         elif f.name == "nodes":
-            kw[f.name] = [dataclasses.replace(n, Phi=n.Phi.copy(), Theta=n.Theta.copy()) for n in v]
+            kw[f.name] = [_node_copy(n) for n in v]
         elif f.name == "comps":
             kw[f.name] = {c: dataclasses.replace(C) for c, C in v.items()}
         elif f.name == "out":
             kw[f.name] = {a: list(bs) for a, bs in v.items()}
         else:  # edges (an Edge never changes), parent, queues, sets of node ids
             kw[f.name] = copy.copy(v)
-    return OnlineDMG(**kw)
+    out = OnlineDMG(**kw)
+    out._memo = dmg._memo  # same cloud and gripper: the same free angles and face patches
+    return out
+
+
+def _node_copy(n):
+    """A copy of a node with its own Phi and Theta (dataclasses.replace, five times faster)."""
+    m = copy.copy(n)
+    m.Phi, m.Theta = n.Phi.copy(), n.Theta.copy()
+    return m
 
 
 def plan(
