@@ -262,11 +262,12 @@ class OnlineDMG:
         axis: np.ndarray | None = None,
         j: int | None = None,
         free: np.ndarray | None = None,
+        f: float | None = None,
     ) -> list[Node]:
         """The nodes <pb, Theta_x> for each disjoint angle set Theta_x of a finger at pb (grasp line a).
 
         Each gets a new (temporary) component whose x axis is `axis` (default a) and is queued. j is
-        the index of pb's opposite point and free its Theta, when already computed.
+        the index of pb's opposite point, free its Theta and f its certainty, when already computed.
         """
         r = reference_direction(a)[0]
         if j is None:
@@ -277,7 +278,7 @@ class OnlineDMG:
         width = float((p_opp - pb) @ a)
         if not self.gripper.min_opening <= width <= self.gripper.max_opening:
             return []
-        f = float(self.cloud.f_at(pb)[0])
+        f = float(self.cloud.f_at(pb)[0]) if f is None else f
         made = []
         for Theta in theta_runs(self._theta(pb, a, r, width) if free is None else free):
             c = self._new_component(a if axis is None else axis)
@@ -482,7 +483,7 @@ class OnlineDMG:
         fresh = [k for k in range(len(Pb)) if not near0[k]]
         J = self.cloud.opposite(Pb[fresh], Ab[fresh], self.gripper.max_opening)
         opp = {k: int(j) for k, j in zip(fresh, J, strict=True)}
-        thetas = {}
+        thetas, certainty = {}, {}
         ok = [k for k in fresh if opp[k] >= 0]
         if ok:  # Theta of every new point in one batch
             W = np.sum((self.cloud.points[[opp[k] for k in ok]] - Pb[ok]) * Ab[ok], axis=1)
@@ -495,6 +496,7 @@ class OnlineDMG:
                 self.params.n_theta,
             )
             thetas = dict(zip(ok, free, strict=True))
+            certainty = dict(zip(ok, self.cloud.f_at(Pb[ok]).tolist(), strict=True))
         pairs, owner = [], []
         for k in range(len(Pb)):
             a, D, axis = jobs[owner_job[k]]
@@ -502,7 +504,8 @@ class OnlineDMG:
             d = D[k - sum(len(jobs[i][1]) for i in range(owner_job[k]))]
             pb, ab = Pb[k], Ab[k]
             if k in opp and not near(k):
-                self._fresh.update(n.id for n in self.create_nodes(pb, ab, axis, opp[k], thetas.get(k)))
+                made = self.create_nodes(pb, ab, axis, opp[k], thetas.get(k), certainty.get(k))
+                self._fresh.update(n.id for n in made)
             Nx = [x for x in near(k) if x != a]
             self._touched.extend(Nx)
             for x in Nx:  # line 15 of Algorithm 2: nodes reached and not yet visited are queued
