@@ -10,6 +10,14 @@ model (a finger mimic joint takes its driver's value), a camera_info whose intri
 and positive, an image or camera of more than max_pixels pixels or of another size than the
 camera's. Stamps going backwards (a bag played again) restart the completion timer and drop the
 joint states and the queued view of the old timeline.
+
+With use_contacts, the holding gripper's finger pads at the frame's joint state go with Pv into
+completion (contacts.py: the grasp's contacts observe the hidden side). With fuse_frames > 1 the
+node fuses that many views of the object standing still in the gripper (fusion.ViewFusion; a robot
+motion or a moved object restarts it) and decides when it has seen enough: once the window is
+full it completes the fused cloud every completion_period, and publishes Po only when two
+completions in a row differ by less than stable_tol (symmetric Chamfer; 0: the first one), once
+per still period, with a log line saying so. fuse_frames 1: every period's newest view, as before.
 """
 
 from __future__ import annotations
@@ -32,6 +40,8 @@ from dmg_perception.camera import Camera
 from dmg_perception.cloud_msg import cloud_to_msg, fill_image, image_to_depth, msg_to_xyz, xyz_columns
 from dmg_perception.completion import CompletionSettings, ShapeCompleter
 from dmg_perception.exceptions import CameraError, PerceptionError
+from dmg_perception.fusion import ViewFusion
+from dmg_perception.geometry import chamfer
 from dmg_perception.pipeline import RobotView, process_frame
 from dmg_perception.segmentation import Segmenter
 from dmg_perception.self_filter import SelfFilter
@@ -121,6 +131,9 @@ class PerceptionNode(Node):
             "max_stamp_skew": 0.05,
             "completion_period": 2.0,
             "max_pixels": MAX_PIXELS,  # larger depth images and camera_info are refused
+            "use_contacts": True,  # the finger pads at the grasp as observations of the hidden side
+            "fuse_frames": 1,  # views fused before completing (1: each view alone)
+            "stable_tol": 0.001,  # [m] fused: Po is published once two completions differ less
             "skip_links": ["table"],
         }
         for k, v in p.items():
@@ -138,7 +151,11 @@ class PerceptionNode(Node):
         self.last_depth_stamp = -np.inf
         self.completion_lock = threading.Lock()  # one completion at a time (worker or service)
         self.job_ready = threading.Condition()
-        self.job = None  # the newest (Pv, stamp, frame) waiting for the worker
+        self.job = None  # the newest (Pv, stamp, frame, pads, generation) waiting for the worker
+        self.fusion = ViewFusion(max(1, g("fuse_frames")))
+        self.generation = 0  # counts the fusion's restarts: a completion of an older one is dropped
+        self.settled = False  # this still period's Po is out
+        self.previous = None  # the last completion of this still period (fused)
         self.stopping = False
         self.pub_depth = self.create_publisher(Image, "~/filtered_depth", 5)
         self.pub_mask = self.create_publisher(Image, "~/mask", 5)
@@ -223,6 +240,14 @@ class PerceptionNode(Node):
         self.last_completion = -np.inf
         with self.job_ready:
             self.job = None
+            self.restart_fusion()
+
+    def restart_fusion(self, clear: bool = True) -> None:
+        """A new still period: no completion of it yet, and no views (clear) (call with job_ready held)."""
+        if clear:
+            self.fusion.clear()
+        self.generation += 1
+        self.settled, self.previous = False, None
 
     def check_image(self, msg: Image) -> None:
         """CameraError before any work on an image above max_pixels or of another size than the camera."""
@@ -264,12 +289,22 @@ class PerceptionNode(Node):
             raise PerceptionError(r.message)
         frame = self.cloud_frame()
         self.pub_pv.publish(cloud_to_msg(PointCloud2(), xyz_columns(r.Pv), frame, stamp))
+        pads = self.robot.finger_pads(q) if self.param("use_contacts") else None
+        Pv, fused = r.Pv, self.fusion.window > 1
+        if fused:
+            with self.job_ready:
+                if self.fusion.add(Pv, np.linalg.inv(world_T_gripper) @ world_T_camera, self.camera, q):
+                    self.restart_fusion(clear=False)  # the fusion kept this view alone
+                    self.get_logger().info("the robot or the object moved: fusing the views anew")
+                if not self.fusion.full or self.settled:
+                    return
+                Pv = self.fusion.fused()
         now = stamp_seconds(stamp)
         period = self.param("completion_period")
         if period > 0 and now - self.last_completion >= period:
             self.last_completion = now
             with self.job_ready:  # replaces a job the worker has not started: the newest view wins
-                self.job = (r.Pv, stamp, frame)
+                self.job = (Pv, stamp, frame, pads, self.generation if fused else None)
                 self.job_ready.notify()
 
     def completion_worker(self) -> None:
@@ -279,21 +314,41 @@ class PerceptionNode(Node):
                 self.job_ready.wait_for(lambda: self.job is not None or self.stopping)
                 if self.stopping:
                     return
-                (Pv, stamp, frame), self.job = self.job, None
+                (Pv, stamp, frame, pads, generation), self.job = self.job, None
             try:
-                c = self.complete(Pv, self.param("object_class"), 0.0, 0)
+                c = self.complete(Pv, self.param("object_class"), 0.0, 0, pads)
             except (PerceptionError, ValueError, KeyError) as e:
                 self.get_logger().warn(f"completion failed: {e}")
                 continue
             except Exception as e:  # the worker carries on with the next view
                 self.get_logger().error(f"completion failed: {e!r}")
                 continue
+            if generation is not None and not self.seen_enough(c, generation, len(Pv)):
+                continue
             if not self.stopping:
                 self.pub_po.publish(
                     cloud_to_msg(PointCloud2(), xyz_columns(c.Po, c.normals, c.f), frame, stamp)
                 )
 
-    def complete(self, Pv: np.ndarray, object_class: str, beta: float, iterations: int):
+    def seen_enough(self, c, generation: int, n_fused: int) -> bool:
+        """Whether this completion of the fused views is the still period's Po: its fusion is the
+        current one, and it is within stable_tol of the previous completion (or stable_tol is 0)."""
+        with self.job_ready:
+            if generation != self.generation or self.settled:
+                return False
+            tol, previous = self.param("stable_tol"), self.previous
+            change = chamfer(previous.Po, c.Po) if previous is not None else np.inf
+            self.previous = c
+            if tol > 0 and not change < tol:
+                return False
+            self.settled = True
+        self.get_logger().info(
+            f"seen enough: {self.fusion.window} views fused ({n_fused} points), completion changed "
+            f"{1000 * change:.2f} mm since the last one; publishing Po"
+        )
+        return True
+
+    def complete(self, Pv: np.ndarray, object_class: str, beta: float, iterations: int, pads=None):
         if not 0 <= iterations <= MAX_ITERATIONS:
             raise ValueError(
                 f"iterations must be 0 (the node's default) to {MAX_ITERATIONS}, not {iterations}"
@@ -304,6 +359,7 @@ class PerceptionNode(Node):
             return self.completer.complete(
                 Pv,
                 object_class or self.param("object_class"),
+                pads=pads,
                 beta=beta if beta > 0 else self.param("beta"),
                 iterations=iterations if iterations > 0 else self.param("iterations"),
                 pose_search=self.param("pose_search"),
