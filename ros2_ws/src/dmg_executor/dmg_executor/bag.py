@@ -63,6 +63,49 @@ def write_bag(path: str | Path, messages: Iterable[tuple[str, int, object]]) -> 
     return path
 
 
+def write_records(path: str | Path, records: Iterable[Record]) -> Path:
+    """Write recorded CDR records (a Recorder's) to a new rosbag2 folder at path (MCAP storage)."""
+    path = Path(path)
+    if path.exists():
+        raise BagError(f"{path} exists already; rosbag2 never overwrites a bag")
+    try:
+        with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            connections = {}
+            for r in sorted(records, key=lambda r: r.t_ns):
+                if r.topic not in connections:
+                    connections[r.topic] = writer.add_connection(r.topic, r.msgtype, typestore=_TYPESTORE)
+                writer.write(connections[r.topic], int(r.t_ns), bytes(r.data))
+    except (WriterError, KeyError) as e:
+        raise BagError(f"cannot write {path}: {e}") from e
+    return path
+
+
+class Recorder:
+    """Records topics of a running session as CDR bytes (rclpy raw subscriptions, as ros2 bag record
+    does), each at most every `min_period` seconds of its own, for write_records."""
+
+    def __init__(self, node, topics: dict[str, type], min_period: dict[str, float] | None = None) -> None:
+        import time
+
+        self.records: list[Record] = []
+        self._last: dict[str, float] = {}
+        self._clock = time.time_ns
+        min_period = min_period or {}
+        for topic, cls in topics.items():
+            name = type_name(cls())
+
+            period = float(min_period.get(topic, 0.0))
+
+            def keep(data, topic=topic, name=name, period=period):
+                t = self._clock()
+                if period and t - self._last.get(topic, -(10**19)) < period * 1e9:
+                    return
+                self._last[topic] = t
+                self.records.append(Record(topic, name, t, bytes(data)))
+
+            node.create_subscription(cls, topic, keep, 10, raw=True)
+
+
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[Record]:
     """The records of a rosbag2 folder in time order; BagError on a missing, truncated or corrupt bag.
 
