@@ -209,7 +209,7 @@ class OnlineDMG:
         if n == 0:
             return []
         d = np.linalg.norm(self._P[:n] - q, axis=1)
-        ids = np.flatnonzero(d < radius).tolist()
+        ids = (d < radius).nonzero()[0].tolist()
         if a is not None:
             ids = [i for i in ids if self.nodes[i].a @ a > NORMAL_COS]
         return ids
@@ -221,7 +221,10 @@ class OnlineDMG:
             return [[] for _ in range(len(Q))]
         close = np.linalg.norm(self._P[None, :n] - Q[:, None], axis=2) < radius
         close &= (A @ self._A[:n].T) > NORMAL_COS
-        return [np.flatnonzero(row).tolist() for row in close]
+        out = [[] for _ in range(len(Q))]
+        for k, i in zip(*(x.tolist() for x in close.nonzero()), strict=True):  # row by row, ids ascending
+            out[k].append(i)
+        return out
 
     def shift(self, na: Node, nb: Node) -> int:
         """Grid bins to roll Theta_a by so that it is expressed in nb's angle frame."""
@@ -477,7 +480,9 @@ class OnlineDMG:
         near0 = self.nodes_near_many(Pb, lam, Ab)
 
         def near(k: int) -> list[int]:  # nodes_near(Pb[k], lam, Ab[k]): those made in this loop added
-            made = n0 + np.flatnonzero(np.linalg.norm(self._P[n0 : len(self.nodes)] - Pb[k], axis=1) < lam)
+            if len(self.nodes) == n0:
+                return near0[k]
+            made = n0 + (np.linalg.norm(self._P[n0 : len(self.nodes)] - Pb[k], axis=1) < lam).nonzero()[0]
             return near0[k] + [i for i in made.tolist() if self.nodes[i].a @ Ab[k] > NORMAL_COS]
 
         fresh = [k for k in range(len(Pb)) if not near0[k]]
@@ -692,7 +697,7 @@ class OnlineDMG:
             st.iterations += 1
             self.visited.add(n)
             node = self.nodes[n]
-            phis = np.flatnonzero(node.Phi)
+            phis = node.Phi.nonzero()[0]
             self._touched, self._fresh = [], set()
             if len(phis):
                 if node.opposite is not None and node.opposite not in self.desired:
