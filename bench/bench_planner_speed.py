@@ -8,7 +8,8 @@ scratch on a fresh graph: Table I's tasks (the YCB stand-ins, bench_planner.py t
 shapes' tasks (bench_planner.py peers), full-shape parameters, shortest criterion. The time is
 stats["time_s"] with t0 taken before the cloud's structures (KD-tree, ray grid, collision points:
 ObjectCloud), as planner_node takes it for a request that brings a cloud; stats["split_s"] divides
-it into cloud, growth, search and motions (medians). Then, for each solved Table I task, the same
+it into cloud, growth, search and motions (medians); CPU is the thread's CPU time of the same span
+(time.thread_time: less disturbed by other jobs than the wall clock). Then, for each solved Table I task, the same
 task again on the graph the first plan grew (replanning on a stored graph, as the node does when a
 request brings no cloud: on a working copy of the stored graph).
 
@@ -54,10 +55,10 @@ def load() -> str:
 
 def scratch(T, gripper) -> dict:
     """One task from scratch, the cloud's structures included; its stats (and the graph)."""
-    t0 = time.perf_counter()
+    c0, t0 = time.thread_time(), time.perf_counter()
     dmg = new_dmg(ObjectCloud(T.points, T.normals, T.f), DMGParams(), gripper)
     r = plan(dmg, T.Gi, T.Gd, t0=t0)
-    return dict(r.stats, success=r.success, dmg=dmg)
+    return dict(r.stats, success=r.success, dmg=dmg, cpu_s=time.thread_time() - c0)
 
 
 def row(name: str, runs: list[dict]) -> str:
@@ -65,9 +66,10 @@ def row(name: str, runs: list[dict]) -> str:
     sp = " / ".join(f"{1000 * np.median([r['split_s'][p] for r in runs]):.1f}" for p in SPLIT)
     solved = sum(r["success"] for r in runs)
     its = np.median([r["iterations"] for r in runs])
+    cpu = 1000 * np.median([r["cpu_s"] for r in runs])
     return (
         f"| {name} | {len(runs)} | {solved} | {its:.0f} | {np.percentile(t, 50):.1f} | "
-        f"{np.percentile(t, 95):.1f} | {sp} |"
+        f"{np.percentile(t, 95):.1f} | {cpu:.1f} | {sp} |"
     )
 
 
@@ -86,9 +88,10 @@ def warm(args, gripper):
     print(load())
     print()
     print(
-        "| object | tasks | solved | iterations p50 | time p50 (ms) | time p95 (ms) | cloud / growth / search / motions p50 (ms) |"
+        "| object | tasks | solved | iterations p50 | time p50 (ms) | time p95 (ms) | CPU p50 (ms) "
+        "| cloud / growth / search / motions p50 (ms) |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     replans, everything = [], []
     for name, tasks in objects:
         runs = []
