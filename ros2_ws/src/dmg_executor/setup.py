@@ -12,7 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/launch", ["launch/dmg.launch.py"]),
-        ("share/" + package_name + "/config", ["config/dmg.yaml"]),
+        ("share/" + package_name + "/config", ["config/dmg.yaml", "config/baxter.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -1,4 +1,5 @@
-"""The two arms of the YuMi: per side the joints (chain order), their indices in q, the tcp frame, limits.
+"""The two arms of the YuMi (or another dual-arm robot from its RobotConfig, robot.py): per side the
+joints (chain order), their indices in q, the tcp frame, the fingers, limits.
 
 q is always the full model configuration (nq = 18 for the YuMi: 14 arm joints and 4 finger joints, in
 the model's own joint order, which is *not* right-then-left: read indices from `Arm.q_idx`). Fingers
@@ -20,11 +21,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import coal
 import numpy as np
 import pinocchio as pin
 
 import yumi_description as yd
 from dmg_executor.exceptions import ExecutorError
+from dmg_executor.robot import RobotConfig, generic_collision_pairs
 
 SIDES = yd.SIDES
 ACCELERATION_PER_VELOCITY = 2.0  # [1/s]: acceleration limit = 2 x velocity limit (full speed in 0.5 s)
@@ -54,6 +57,8 @@ class Arm:
         tcp_frame_id: its index in model.frames.
         finger_joints: finger 1's joint and finger 2's (its mimic in the URDF).
         finger_q_idx: their indices in q.
+        finger_signs: each finger joint's q is its sign times the finger's travel (YuMi: both +1;
+            a mimic with multiplier -1, as on Baxter: -1).
     """
 
     side: str
@@ -64,25 +69,27 @@ class Arm:
     tcp_frame_id: int
     finger_joints: tuple[str, ...]
     finger_q_idx: np.ndarray
+    finger_signs: tuple[float, ...] = (1.0, 1.0)
 
     def __repr__(self) -> str:
         return f"Arm({self.side!r}, tcp={self.tcp_frame!r}, q_idx={self.q_idx.tolist()})"
 
 
-def _arm(model: pin.Model, side: str) -> Arm:
+def _arm(model: pin.Model, side: str, robot: RobotConfig) -> Arm:
     """The Arm of one side of the model."""
-    joint_ids = [model.getJointId(name) for name in yd.ARM_JOINTS[side]]
-    finger_ids = [model.getJointId(name) for name in yd.GRIPPER_JOINTS[side]]
-    tcp = yd.GRIPPER_FRAMES[side]["tcp"]
+    joint_ids = [model.getJointId(name) for name in robot.arm_joints[side]]
+    finger_ids = [model.getJointId(name) for name in robot.finger_joints[side]]
+    tcp = robot.tcp_frames[side]
     return Arm(
         side=side,
-        joints=tuple(yd.ARM_JOINTS[side]),
+        joints=tuple(robot.arm_joints[side]),
         q_idx=_readonly([model.idx_qs[j] for j in joint_ids]),
         v_idx=_readonly([model.idx_vs[j] for j in joint_ids]),
         tcp_frame=tcp,
         tcp_frame_id=model.getFrameId(tcp),
-        finger_joints=tuple(yd.GRIPPER_JOINTS[side]),
+        finger_joints=tuple(robot.finger_joints[side]),
         finger_q_idx=_readonly([model.idx_qs[j] for j in finger_ids]),
+        finger_signs=tuple(robot.finger_signs[side]),
     )
 
 
@@ -94,7 +101,8 @@ def _readonly(values) -> np.ndarray:
 
 
 class DualArm:
-    """The YuMi's two arms on one Pinocchio model.
+    """A dual-arm robot's two arms on one Pinocchio model (the YuMi's by default, any robot's from its
+    RobotConfig: `from_urdf`, `from_robot`).
 
     Attributes:
         model: the full Pinocchio model (nq = 18).
@@ -105,6 +113,7 @@ class DualArm:
         lower, upper: position limits [rad or m], shape (nq,).
         velocity_limit: [rad/s or m/s], shape (nq,).
         acceleration_limit: [rad/s^2 or m/s^2], shape (nq,).
+        robot: the robot's description (joints, frames, grippers; RobotConfig.yumi() for the YuMi).
     """
 
     model: pin.Model
@@ -122,31 +131,34 @@ class DualArm:
         model: pin.Model,
         collision_model: pin.GeometryModel,
         acceleration_limit: np.ndarray | None = None,
+        robot: RobotConfig | None = None,
     ) -> None:
         """Wrap a loaded model.
 
         Args:
-            model: the robot model, with the joints of yumi_description.ARM_JOINTS / GRIPPER_JOINTS.
+            model: the robot model, with the joints and tcp frames of `robot`.
             collision_model: its collision geometry.
             acceleration_limit: per q entry [rad/s^2 or m/s^2]; default ACCELERATION_PER_VELOCITY x
                 the model's velocity limits.
+            robot: which joints are the arms and fingers, which frames the tcps; None: the YuMi of
+                yumi_description (ARM_JOINTS, GRIPPER_JOINTS, GRIPPER_FRAMES).
 
         Raises:
             ExecutorError: a joint or tcp frame is missing, or a limit is not positive.
         """
+        self.robot = robot = robot or RobotConfig.yumi()
         missing = [
             n
             for s in SIDES
-            for n in (*yd.ARM_JOINTS[s], *yd.GRIPPER_JOINTS[s])
+            for n in (*robot.arm_joints[s], *robot.finger_joints[s])
             if not model.existJointName(n)
         ]
-        missing += [
-            yd.GRIPPER_FRAMES[s]["tcp"] for s in SIDES if not model.existFrame(yd.GRIPPER_FRAMES[s]["tcp"])
-        ]
+        missing += [robot.tcp_frames[s] for s in SIDES if not model.existFrame(robot.tcp_frames[s])]
         if missing:
             raise ExecutorError(f"the robot model has no joint or frame {missing}")
         self.model, self.data, self.collision_model = model, model.createData(), collision_model
-        self.arms = {side: _arm(model, side) for side in SIDES}
+        self.arms = {side: _arm(model, side, robot) for side in SIDES}
+        self._pairs: list[tuple[int, int]] | None = None
         self.arm_q_idx = _readonly(np.concatenate([self.arms[s].q_idx for s in SIDES]))
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
@@ -168,13 +180,61 @@ class DualArm:
         model, collision_model, _ = yd.load_models()
         return cls(model, collision_model)
 
+    @classmethod
+    def from_urdf(cls, robot: RobotConfig) -> DualArm:
+        """Another robot from its URDF (robot.urdf, meshes from robot.package_dir) with Pinocchio, and
+        its table (robot.table, a box named table_0 fixed in the world) added to the collision model."""
+        if robot.urdf is None:
+            return cls(*yd.load_models()[:2], robot=robot)
+        model, collision_model, _ = pin.buildModelsFromUrdf(str(robot.urdf), str(robot.package_dir))
+        if robot.table is not None:
+            box = pin.GeometryObject(
+                "table_0", 0, 0, pin.SE3(np.eye(3), np.array(robot.table["position"], float)),
+                coal.Box(*np.asarray(robot.table["size"], float)),
+            )  # fmt: skip
+            collision_model.addGeometryObject(box)
+        return cls(model, collision_model, robot=robot)
+
+    @classmethod
+    def from_robot(cls, name: str) -> DualArm:
+        """ "yumi", or the robot of dmg_executor's config/<name>.yaml (e.g. "baxter" from example-robot-data)."""
+        return cls.from_config() if name == "yumi" else cls.from_urdf(RobotConfig.named(name))
+
     @property
     def nq(self) -> int:
         """Size of q (18 for the YuMi)."""
         return self.model.nq
 
     def __repr__(self) -> str:
-        return f"DualArm(nq={self.nq}, tcp={[self.arms[s].tcp_frame for s in SIDES]})"
+        return f"DualArm({self.robot.name}, nq={self.nq}, tcp={[self.arms[s].tcp_frame for s in SIDES]})"
+
+    def self_collision_pairs(self) -> list[tuple[int, int]]:
+        """Geometry index pairs of the collision model to check: yumi_description's for the YuMi,
+        robot.generic_collision_pairs (the same rule on the robot's own URDF, minus its SRDF's) else."""
+        if self.robot.is_yumi:
+            return yd.self_collision_pairs(self.model, self.collision_model)
+        if self._pairs is None:
+            self._pairs = generic_collision_pairs(
+                self.model, self.collision_model, self.robot.urdf, self.robot.srdf
+            )
+        return self._pairs
+
+    def gripper(self, side: str) -> dict:
+        """The gripper numbers of one side (gripper.yaml's keys; closed_opening, 0 if absent)."""
+        self.arm(side)
+        return self.robot.grippers[side]
+
+    def closed_opening(self, side: str) -> float:
+        """Distance between one gripper's pads at zero finger travel [m] (0 on the YuMi)."""
+        return float(self.gripper(side).get("closed_opening", 0.0))
+
+    def opening(self, q: np.ndarray, side: str) -> float:
+        """Distance between one gripper's pads at q [m]: closed_opening + 2 x the finger travel."""
+        return self.closed_opening(side) + 2 * self.finger(q, side)
+
+    def with_opening(self, q: np.ndarray, side: str, opening: float) -> np.ndarray:
+        """A copy of q with one gripper's pads `opening` [m] apart (with_finger's limits)."""
+        return self.with_finger(q, side, (opening - self.closed_opening(side)) / 2)
 
     def arm(self, side: str) -> Arm:
         """The Arm of "right" or "left"; ExecutorError for another name."""
@@ -194,19 +254,28 @@ class DualArm:
     def configuration(
         self, right: list[float] | None = None, left: list[float] | None = None, finger: float = 0.0
     ) -> np.ndarray:
-        """q with the given arm joints [rad] (chain order; None: zeros) and per-finger opening [m]."""
-        return yd.configuration(self.model, right=right, left=left, finger=finger)
+        """q with the given arm joints [rad] (chain order; None: zeros) and per-finger travel [m]."""
+        if self.robot.is_yumi:
+            return yd.configuration(self.model, right=right, left=left, finger=finger)
+        q = pin.neutral(self.model)
+        for side, values in (("right", right), ("left", left)):
+            if values is not None:
+                q = self.with_arm(q, side, values)
+        for side in SIDES:
+            q = self.with_finger(q, side, finger)
+        return q
 
     def arm_q(self, q: np.ndarray, side: str) -> np.ndarray:
-        """The 7 arm joint values [rad] of one side, chain order."""
+        """The arm joint values [rad] of one side (7 on the YuMi), chain order."""
         return self.check_q(q)[self.arm(side).q_idx].copy()
 
     def with_arm(self, q: np.ndarray, side: str, values: np.ndarray) -> np.ndarray:
-        """A copy of q with one side's 7 arm joints [rad, chain order] replaced."""
+        """A copy of q with one side's arm joints [rad, chain order] replaced (7 on the YuMi)."""
         q = self.check_q(q).copy()
         values = np.asarray(values, dtype=float)
-        if values.shape != (7,) or not np.all(np.isfinite(values)):
-            raise ExecutorError(f"an arm takes 7 finite joint values, got shape {values.shape}")
+        n = len(self.arm(side).q_idx)
+        if values.shape != (n,) or not np.all(np.isfinite(values)):
+            raise ExecutorError(f"an arm takes {n} finite joint values, got shape {values.shape}")
         q[self.arm(side).q_idx] = values
         return q
 
@@ -218,7 +287,8 @@ class DualArm:
 
     def finger(self, q: np.ndarray, side: str) -> float:
         """Finger 1's travel [m] of one side (each finger's distance from the closed position)."""
-        return float(self.check_q(q)[self.arm(side).finger_q_idx[0]])
+        arm = self.arm(side)
+        return float(self.check_q(q)[arm.finger_q_idx[0]] * arm.finger_signs[0])
 
     def with_finger(self, q: np.ndarray, side: str, value: float) -> np.ndarray:
         """A copy of q with both fingers of one side at `value` [m] of travel (opening = 2 x value).
@@ -227,11 +297,12 @@ class DualArm:
             ExecutorError: value outside the finger's stroke (0 to 0.025 m on the YuMi).
         """
         q = self.check_q(q).copy()
-        idx = self.arm(side).finger_q_idx
-        lo, hi = float(self.lower[idx[0]]), float(self.upper[idx[0]])
+        arm = self.arm(side)
+        idx, sign = arm.finger_q_idx, arm.finger_signs[0]
+        lo, hi = sorted((float(self.lower[idx[0]]) * sign, float(self.upper[idx[0]]) * sign))
         if not (np.isfinite(value) and lo <= value <= hi):
             raise ExecutorError(f"{side} finger travel {value} m is outside {lo} to {hi} m")
-        q[idx] = value
+        q[idx] = value * np.asarray(arm.finger_signs)
         return q
 
     def within_limits(self, q: np.ndarray, tol: float = 0.0) -> bool:

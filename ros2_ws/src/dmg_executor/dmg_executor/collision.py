@@ -1,8 +1,9 @@
 """Collision checks of the YuMi, the table and the held object, with coal through Pinocchio.
 
 The robot's pairs are yumi_description's (`self_collision_pairs`: links 3 or more joints apart, and
-every robot link against the table). The held object is a point cloud in the holding gripper's tcp
-frame (e.g. the completed cloud the planner plans on). It becomes a coal OcTree: the cloud's
+every robot link against the table); another robot's follow the same rule on its own URDF, less the
+pairs its SRDF disables (`DualArm.self_collision_pairs`). The held object is a point cloud in the
+holding gripper's tcp frame (e.g. the completed cloud the planner plans on). It becomes a coal OcTree: the cloud's
 voxels at `resolution`, with the inside filled (scipy's binary_fill_holes on the voxel grid), so that
 a finger deep inside the object collides as well as one crossing its surface. The tree rides on the
 holder's tcp frame and is checked against every robot geometry object and the table, except those
@@ -19,7 +20,6 @@ import numpy as np
 import pinocchio as pin
 from scipy.ndimage import binary_fill_holes
 
-import yumi_description as yd
 from dmg_executor.arms import DualArm
 from dmg_executor.exceptions import ExecutorError
 
@@ -78,7 +78,7 @@ class SceneChecker:
         self.holder = holder
         self.geom_model = self.arms.collision_model.copy()
         self.geom_model.removeAllCollisionPairs()
-        for a, b in yd.self_collision_pairs(self.arms.model, self.arms.collision_model):
+        for a, b in self.arms.self_collision_pairs():
             self.geom_model.addCollisionPair(pin.CollisionPair(a, b))
         self.object_pairs: dict[str, int] = {}
         if points_tcp is not None:

@@ -74,6 +74,20 @@ class PushSettings:
     lever_max: float = 0.07
     normal_min: float = 0.5  # a rotation's contact normal opposes its push direction at least this well
     rotation_candidates: int = 4  # contacts offered for a rotation, best first
+    # the gripper's numbers (the YuMi's SmartGripper by default; another robot's: for_robot):
+    # the pusher's closed pads' outer faces lie finger_depth from its tcp along +-y [m]; reach: the
+    # holding gripper's pusher_can_reach
+    finger_depth: float = FINGER_DEPTH
+    reach: GripperModel = field(default_factory=lambda: REACH)
+
+    @classmethod
+    def for_robot(cls, arms, holder: str, pusher: str, **kwargs) -> PushSettings:
+        """The settings with a robot's gripper numbers (DualArm.gripper): the pusher's outer faces at
+        closed_opening / 2 + finger_depth from its tcp, the holder's GripperModel for the reach."""
+        g = arms.gripper(pusher)
+        depth = float(g.get("closed_opening", 0.0)) / 2 + float(g["finger_depth"])
+        reach = GripperModel.from_config(config=arms.gripper(holder))
+        return cls(finger_depth=depth, reach=reach, **kwargs)
 
 
 @dataclass
@@ -129,11 +143,11 @@ def _rotated_q(G: Grasp, angle: float) -> np.ndarray:
     return matrix_to_quat(axis_angle_matrix(G.line, angle) @ G.R)
 
 
-def check_reach(index: int, kind: str, c_O: np.ndarray, G: Grasp) -> None:
+def check_reach(index: int, kind: str, c_O: np.ndarray, G: Grasp, reach: GripperModel = REACH) -> None:
     """PushPlanningError when the contact lies where the pusher cannot get: beside the holding fingers
-    behind their tips (GripperModel.pusher_can_reach, in the holding tcp frame of grasp G)."""
+    behind their tips (the holding gripper's GripperModel.pusher_can_reach, in its tcp frame at G)."""
     c_H = (np.asarray(c_O, float) - (G.g1 + G.g2) / 2) @ G.R
-    if not REACH.pusher_can_reach(c_H, X_AXIS, Z_AXIS):
+    if not reach.pusher_can_reach(c_H, X_AXIS, Z_AXIS):
         raise PushPlanningError(
             index,
             "select contact",
@@ -143,12 +157,14 @@ def check_reach(index: int, kind: str, c_O: np.ndarray, G: Grasp) -> None:
         )
 
 
-def translation_push(index: int, m: Motion, G: Grasp, cloud: ObjectCloud | None) -> Push:
+def translation_push(
+    index: int, m: Motion, G: Grasp, cloud: ObjectCloud | None, s: PushSettings | None = None
+) -> Push:
     """The push of a translation: press at the planner's push point along its push direction."""
     t = np.asarray(m.finger1, float) - G.g1
     d = unit(np.asarray(m.push_direction, float))
     c = np.asarray(m.push_point, float)
-    check_reach(index, "translation", c, G)
+    check_reach(index, "translation", c, G, (s or PushSettings()).reach)
     n = cloud.normals[cloud.nearest(c[None])[1][0]] if cloud is not None else -d
     return Push(index, MotionType.TRANSLATION, c, d, n, float(np.linalg.norm(t)), 0.0, G, grasp_after(G, m))
 
@@ -169,7 +185,7 @@ def rotation_push(index: int, m: Motion, G: Grasp, cloud: ObjectCloud, s: PushSe
     d = -np.sign(m.angle) * np.cross(u, r_perp) / np.maximum(lever, 1e-9)[:, None]
     facing = -np.sum(cloud.normals * d, axis=1)
     local = r @ G.R  # in the holding tcp frame: x across the pads, z the approach
-    clear_of_holder = REACH.pusher_can_reach(local, X_AXIS, Z_AXIS)
+    clear_of_holder = s.reach.pusher_can_reach(local, X_AXIS, Z_AXIS)
     ok = (facing >= s.normal_min) & (lever >= s.lever_min) & (lever <= s.lever_max) & clear_of_holder
     if not ok.any():
         raise PushPlanningError(
@@ -203,7 +219,7 @@ def pushes_of(
     s = s or PushSettings()
     out, G = [], Gi
     for i, m in enumerate(motions):
-        p = rotation_push(i, m, G, cloud, s) if m.type == "rotation" else translation_push(i, m, G, cloud)
+        p = rotation_push(i, m, G, cloud, s) if m.type == "rotation" else translation_push(i, m, G, cloud, s)
         out.append(p)
         G = p.after
     return out
@@ -245,7 +261,7 @@ def _line(a: np.ndarray, b: np.ndarray, step: float) -> list[np.ndarray]:
 def _face_to_tcp(R: np.ndarray, side: int, s: PushSettings) -> np.ndarray:
     """Offset from the contact on the pressing face (outer face of finger 2: side +1, finger 1: -1) to
     the pusher's tcp, in world axes."""
-    return -R @ np.array([0.0, side * FINGER_DEPTH, -s.pad_offset])
+    return -R @ np.array([0.0, side * s.finger_depth, -s.pad_offset])
 
 
 def phase_targets(

@@ -35,9 +35,12 @@ def O_T_shape(T: Task) -> np.ndarray:
     return M
 
 
-def push_tasks(name: str, n: int, seed: int = 0, points: int = 20000) -> list[PushTask]:
-    """n tasks on the YCB stand-in `name` (gelatin_box, potted_meat_can, hammer, ...)."""
+def push_tasks(
+    name: str, n: int, seed: int = 0, points: int = 20000, gripper: GripperModel | None = None
+) -> list[PushTask]:
+    """n tasks on the YCB stand-in `name` (gelatin_box, potted_meat_can, hammer, ...) for a holding
+    gripper (None: the YuMi's)."""
     shape = ycb_shape(name)
     P, N = shape.sample_surface(points, rng=seed + 1)
-    tasks = make_tasks(P, N, n, seed, GripperModel.from_config())
+    tasks = make_tasks(P, N, n, seed, gripper or GripperModel.from_config())
     return [PushTask(name, shape, T, O_T_shape(T)) for T in tasks]

@@ -216,7 +216,7 @@ class PushSim:
         """
         if side == self.holder:
             opening = max(opening, self.obj.opening)
-        target = (opening - self.arms.closed_opening(side)) / 2
+        target = max(0.0, (opening - self.arms.closed_opening(side)) / 2)  # 0: closed (e.g. Baxter's 18 mm)
         now = self.arms.finger(self.q, side)
         n = max(1, int(np.ceil(abs(target - now) / (speed / self.rate))))
         for k in range(1, n + 1):

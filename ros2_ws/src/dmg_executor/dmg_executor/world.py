@@ -586,6 +586,8 @@ class HeldObject:
         n_points: number of surface samples for the contact test; None: SAMPLE_DENSITY x the mesh's
             area, within SAMPLE_RANGE.
         held: whether the holding fingers still hold it; False for good once it dropped.
+        holder_pads: the holding gripper's pads, where they differ from the pusher's (another robot's
+            grippers; None: the same as `pads`, as on the YuMi); close_on closes them on the object.
     """
 
     mesh: o3d.geometry.TriangleMesh
@@ -599,6 +601,7 @@ class HeldObject:
     contact_margin: float = CONTACT_MARGIN
     n_points: int | None = None
     held: bool = True
+    holder_pads: PadGeometry | None = None
 
     def __post_init__(self):
         if not isinstance(self.mesh, o3d.geometry.TriangleMesh) or len(self.mesh.triangles) == 0:
@@ -629,15 +632,26 @@ class HeldObject:
 
     @classmethod
     def from_config(
-        cls, mesh, H_T_mesh, opening: float | None = None, config: dict | None = None, **kwargs
+        cls,
+        mesh,
+        H_T_mesh,
+        opening: float | None = None,
+        config: dict | None = None,
+        pusher_config: dict | None = None,
+        **kwargs,
     ) -> HeldObject:
-        """The object held by a SmartGripper (gripper.yaml); opening None: the gripper closes on it from fully open."""
+        """The object held by a SmartGripper (gripper.yaml; or the holding gripper of `config`, pushed
+        by the pads of `pusher_config`, default the same); opening None: the gripper closes on it from
+        fully open (closed_opening, 0 if absent, + 2 x stroke_per_finger)."""
         c = yd.load_config("gripper") if config is None else config
-        pads = PadGeometry.from_config(c)
+        pads = PadGeometry.from_config(c if pusher_config is None else pusher_config)
+        if pusher_config is not None:
+            kwargs = {"holder_pads": PadGeometry.from_config(c), **kwargs}
         if opening is not None:
             return cls(mesh, H_T_mesh, opening, pads, **kwargs)
-        obj = cls(mesh, H_T_mesh, 2 * float(c["stroke_per_finger"]), pads, **{**kwargs, "held": False})
-        obj.close_on(2 * float(c["stroke_per_finger"]))
+        widest = float(c.get("closed_opening", 0.0)) + 2 * float(c["stroke_per_finger"])
+        obj = cls(mesh, H_T_mesh, widest, pads, **{**kwargs, "held": False})
+        obj.close_on(widest)
         return obj
 
     def __repr__(self) -> str:
@@ -652,7 +666,8 @@ class HeldObject:
         Raises:
             WorldError: the pads miss the object, or meet it away from the fingertip contacts.
         """
-        self.opening, self.H_T_mesh = close_gripper(self._scene, self.H_T_mesh, self.pads, opening_max)
+        pads = self.pads if self.holder_pads is None else self.holder_pads
+        self.opening, self.H_T_mesh = close_gripper(self._scene, self.H_T_mesh, pads, opening_max)
         gaps = self.finger_gaps()
         if gaps.max() > self.drop_tol:
             raise WorldError(
