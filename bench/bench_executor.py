@@ -33,6 +33,7 @@ from dmg_executor.sim import HOLD_ARMS, PushSim
 from dmg_executor.trajectory import check_trajectory
 from dmg_executor.world import SlipModel, WorldError
 from dmg_planner.geometry import err_o_percent, err_p
+from dmg_planner.params import DMGParams
 from dmg_planner.planner import new_dmg, plan
 from dmg_planner.replay import replay
 
@@ -50,10 +51,13 @@ class TimedIK(DualArmIK):
             self.times.append(time.perf_counter() - t0)
 
 
-def run_task(ex: Executor, pt, q0, slip, rows: list, push_ms: list) -> None:
+def run_task(ex: Executor, pt, q0, slip, rows: list, push_ms: list, gripper=None) -> None:
+    """One task planned, its pushes planned and run; gripper: the holder's GripperModel (None: the YuMi's)."""
     T = pt.task
     cloud = T.cloud()
-    dmg = new_dmg(cloud)
+    p = DMGParams()
+    fitted = None if gripper is None else gripper.fitted_to(cloud, p.contact_tol, p.f_certain)
+    dmg = new_dmg(cloud, gripper=fitted)
     res = plan(dmg, T.Gi, T.Gd, "shortest")
     if not res.success:
         rows.append(dict(name=pt.name, status="no plan"))
@@ -74,7 +78,7 @@ def run_task(ex: Executor, pt, q0, slip, rows: list, push_ms: list) -> None:
             check_trajectory(ph.trajectory, ex.arms, ex.checker, rate=1000.0, allowed=ph.allowed)
         )
     try:
-        sim = PushSim(ex.arms, pt.shape, q0, pt.H_T_mesh, slip=slip)
+        sim = PushSim(ex.arms, pt.shape, q0, pt.H_T_mesh, slip=slip, holder=ex.holder, pusher=ex.pusher)
     except WorldError as e:  # the pads close on the object away from the task's contacts
         rows.append(dict(name=pt.name, status="not held at Gi", why=str(e)[:90]))
         return
@@ -138,6 +142,7 @@ def report(rows, push_ms, ik_times, args) -> None:
         push_ms_p50=float(np.median(push_ms)) if push_ms else None, exact=bool(args.exact), seed=args.seed,
     )  # fmt: skip
     print(json.dumps(out) if args.json else out)
+    return out
 
 
 if __name__ == "__main__":
