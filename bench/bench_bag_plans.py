@@ -163,7 +163,7 @@ def main() -> None:
         d, near = cloud.nearest(contacts)
         gaps.append(float(d.max()))
         if true_cloud is not None:  # > 0: the cloud lies outside the true surface there, < 0: inside
-            gap = c.Po[near] - true_cloud.points[at]
+            gap = cloud.points[near] - true_cloud.points[at]
             offsets.append(np.einsum("ij,ij->i", gap, true_cloud.normals[at]))
         noise.append(cloud.noise)
         t0 = time.perf_counter()
