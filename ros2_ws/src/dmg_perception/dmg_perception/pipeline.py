@@ -69,8 +69,10 @@ class RobotView:
             yd.relative_pose(self.model, self.data, q, self.gripper_frame, yd.GRIPPER_FRAMES[side][k])
             for k in ("finger1_tip", "finger2_tip")
         ]
-        cfg = yd.load_config("gripper")
-        return finger_pads(*tips, cfg["finger_width"], cfg["finger_length"], cfg["finger_depth"])
+        if not hasattr(self, "_pad_size"):  # read once: (width, length, depth) of a finger pad
+            cfg = yd.load_config("gripper")
+            self._pad_size = tuple(float(cfg[k]) for k in ("finger_width", "finger_length", "finger_depth"))
+        return finger_pads(*tips, *self._pad_size)
 
 
 def process_frame(
