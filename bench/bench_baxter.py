@@ -1,7 +1,7 @@
 """The same executor on another robot: Baxter (example-robot-data's URDF) beside the YuMi, in the same sim.
 
-    nice .venv/bin/python bench/bench_baxter.py --tasks 20 --seed 0 [--robots yumi,baxter]
-        [--objects gelatin_box,potted_meat_can,hammer] [--exact] [--json]
+    nice .venv/bin/python bench/bench_baxter.py --tasks 14 --seed 0 --objects gelatin_box,hammer
+        [--robots yumi,baxter] [--exact] [--json]
 
 Per robot (DualArm.from_robot: the YuMi of yumi_description, Baxter from dmg_executor's
 config/baxter.yaml), the tasks of bench_executor.py (dmg_planner.tasks on YCB stand-ins, exact shape)
@@ -11,7 +11,9 @@ and run on PushSim (slip model on unless --exact), errors from the sim's truth: 
 run_task and report, per robot. Added here: the IK success rate, the share of the executor's IK
 solves (one tcp target each: waypoints, transit ends, every contact and pusher orientation it tries
 in turn) that reached the target within 1 mm and 1 degree. The YuMi's figures are those of
-bench_executor.py with the same --tasks / --seed. The last line is one JSON object with --json.
+bench_executor.py with the same --tasks / --seed / --objects. Baxter's paddles open 57 mm: no
+grasp of the potted meat can (57.6 mm at its thinnest) fits, and its tasks are left out with a note.
+The last line is one JSON object with --json.
 """
 
 from __future__ import annotations
@@ -73,9 +75,12 @@ def run_robot(name: str, args) -> dict:
     q0 = ex.arms.configuration(**ex.arms.robot.hold_arms())
     names = args.objects.split(",")
     per = [args.tasks // len(names) + (i < args.tasks % len(names)) for i in range(len(names))]
-    tasks = [
-        pt for o, n in zip(names, per, strict=True) for pt in push_tasks(o, n, args.seed, gripper=gripper)
-    ]
+    tasks = []
+    for o, n in zip(names, per, strict=True):
+        try:
+            tasks += push_tasks(o, n, args.seed, gripper=gripper)
+        except RuntimeError as e:  # dmg_planner.tasks: no grasp of the object fits the gripper
+            print(f"{name}: {o}: {e} (its gripper takes none of its grasps)")
     rows, push_ms = [], []
     for k, pt in enumerate(tqdm(tasks, desc=name)):
         slip = SlipModel.exact() if args.exact else SlipModel(seed=args.seed * 1000 + k)
