@@ -119,7 +119,16 @@ def record_sim_main(argv: list[str] | None = None) -> int:
         default=-0.05,
         help="where along its x axis the object is held [m, object frame] (default: the hammer's handle)",
     )
+    ap.add_argument(
+        "--execute",
+        action="store_true",
+        help="record a whole executed session instead: the gelatin box slid by --slide in the closed "
+        "loop (depth, colour around the AprilTag, joint states, the tag's poses, the feedback; recording.py)",
+    )
+    ap.add_argument("--slide", type=float, default=0.015, help="with --execute: the slide [m]")
     args = ap.parse_args(argv)
+    if args.execute:
+        return _record_execution(args)
     try:
         if args.frames <= 0:
             raise BagError(f"--frames must be positive, got {args.frames}")
@@ -130,6 +139,29 @@ def record_sim_main(argv: list[str] | None = None) -> int:
         print(write_bag(args.out, frames))
         return 0
     except (BagError, ValueError) as e:  # ShapeError and the simulator's grasp errors are ValueErrors
+        print(f"dmg-record-sim: {e}", file=sys.stderr)
+        return 2
+
+
+def _record_execution(args) -> int:
+    import json
+
+    from dmg_executor.bag import write_bag
+    from dmg_executor.exceptions import ExecutorError
+    from dmg_executor.recording import executed_session
+    from dmg_planner.exceptions import PlannerError
+
+    try:
+        print(
+            "dmg-record-sim: executing the plan on the simulated YuMi (a minute or two) ...", file=sys.stderr
+        )
+        messages, summary = executed_session(slide=args.slide, seed=args.seed)
+        path = write_bag(args.out, tqdm(messages, desc="writing", unit="msg"))
+        (path / "session.json").write_text(json.dumps(summary, indent=2))
+        print(path)
+        print(summary["message"], file=sys.stderr)
+        return 0
+    except (BagError, ExecutorError, PlannerError, ValueError) as e:
         print(f"dmg-record-sim: {e}", file=sys.stderr)
         return 2
 
