@@ -134,8 +134,14 @@ class ExecutorNode(Node):
 
     def on_camera_info(self, msg: CameraInfo) -> None:
         k = list(msg.k)
+        roi = msg.roi
         if msg.width > 0 and msg.height > 0 and k[0] > 0 and k[4] > 0 and all(np.isfinite(k)):
-            self._camera = Camera(int(msg.width), int(msg.height), k[0], k[4], k[2], k[5])
+            if roi.width > 0 and roi.height > 0:  # the images are that window of the full camera
+                self._camera = Camera(
+                    int(roi.width), int(roi.height), k[0], k[4], k[2] - roi.x_offset, k[5] - roi.y_offset
+                )
+            else:
+                self._camera = Camera(int(msg.width), int(msg.height), k[0], k[4], k[2], k[5])
         else:
             self.get_logger().warning(
                 "colour camera_info without intrinsics ignored", throttle_duration_sec=5.0
