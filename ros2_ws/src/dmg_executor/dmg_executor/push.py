@@ -71,9 +71,9 @@ class PushSettings:
     far_step: float = 0.008  # waypoint spacing of the lifts, away from the object
     angle_step: float = np.radians(3.0)  # rotation waypoint spacing
     lever_min: float = 0.025  # a rotation's contact lies at least this far from the grasp line
-    lever_max: float = 0.07
+    lever_max: float = 0.12
     normal_min: float = 0.5  # a rotation's contact normal opposes its push direction at least this well
-    rotation_candidates: int = 4  # contacts offered for a rotation, best first
+    rotation_candidates: int = 16  # contacts offered for a rotation, best first (most fail the hand screen)
     # the gripper's numbers (the YuMi's SmartGripper by default; another robot's: for_robot):
     # the pusher's closed pads' outer faces lie finger_depth from its tcp along +-y [m]; reach: the
     # holding gripper's pusher_can_reach
