@@ -241,9 +241,8 @@ def main():
     for name, parts in splits.items():
         for k, per_task in parts.items():
             cells = [" / ".join(f"{1000 * d[p]:.1f}" for p in SPLIT) for d in per_task]
-            print(
-                f"| {name} | {k.replace('online scratch', '') or '20k points'} | " + " | ".join(cells) + " |"
-            )
+            label = k.replace("online scratch", "").strip(", ") or f"{args.points / 1000:.0f}k points"
+            print(f"| {name} | {label} | " + " | ".join(cells) + " |")
     if args.no_plot:
         return
     import matplotlib
