@@ -386,21 +386,7 @@ def main() -> int:
         return 0 if result_json["success"] else 1
     finally:
         result_json["wall_s"] = time.perf_counter() - t_start
-        if demo.recorder is not None and demo.recorder.records:
-            from dmg_executor.bag import write_records
-
-            write_records(OUT / "session", demo.recorder.records)
-            print(
-                f"[demo] session recorded: {OUT / 'session'} ({len(demo.recorder.records)} messages; dmg-play-bag or Foxglove opens it)"
-            )
-        (OUT / "result.json").write_text(json.dumps(result_json, indent=2))
-        print(
-            f"[demo] {OUT / 'result.json'}: success={result_json['success']}, wall {result_json['wall_s']:.0f} s"
-        )
-        spinner.shutdown()
-        demo.destroy_node()
-        rclpy.try_shutdown()
-        for p in procs:
+        for p in procs:  # the nodes first: nothing below may leave them running
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
         for p in procs:
@@ -409,6 +395,24 @@ def main() -> int:
             except subprocess.TimeoutExpired:
                 p.kill()
         print("[demo] nodes stopped")
+        spinner.shutdown()
+        try:
+            if demo.recorder is not None and demo.recorder.records:
+                from dmg_executor.bag import write_records
+
+                write_records(OUT / "session", demo.recorder.records)
+                print(
+                    f"[demo] session recorded: {OUT / 'session'} ({len(demo.recorder.records)} messages; "
+                    "dmg-play-bag or Foxglove opens it)"
+                )
+        except Exception as e:  # noqa: BLE001 (the result below is written whatever happened)
+            print(f"[demo] the session could not be recorded: {e}")
+        (OUT / "result.json").write_text(json.dumps(result_json, indent=2))
+        print(
+            f"[demo] {OUT / 'result.json'}: success={result_json['success']}, wall {result_json['wall_s']:.0f} s"
+        )
+        demo.destroy_node()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":
