@@ -105,7 +105,8 @@ def test_the_certainty_criterion_reaches_the_search_and_overrides_stay_with_thei
     launch_node, call, tmp_path
 ):
     """Planted bugs caught: the request's criterion ignored (always the shortest path) or mapped the
-    wrong way; a request's parameter overrides left on the stored graph (its file's header, the
+    wrong way, or the most certain path straightened across the patch afterwards (params.shortcut in the
+    working tree of this writing: its straight push reports certainty 0.95 over f 0.05); a request's parameter overrides left on the stored graph (its file's header, the
     next request) or on the node's parameters (the next request plans with max_it=1)."""
     cloud, Gi, Gd = uncertain_patch_box()
     dmg = new_dmg(cloud)  # grown over the whole box: a way around the patch exists
@@ -125,20 +126,31 @@ def test_the_certainty_criterion_reaches_the_search_and_overrides_stay_with_thei
         req.criterion = criterion
         answers[criterion] = call(PlanInHand, PLAN, req)
         assert answers[criterion].success and answers[criterion].stats.reused, answers[criterion].message
-    short, sure = (
-        answers[PlanInHand.Request.CRITERION_SHORTEST],
-        answers[PlanInHand.Request.CRITERION_CERTAINTY],
-    )
-    assert len(short.motions) == 1  # straight across the patch
-    core = plan(working_copy(dmg), Gi, Gd, "certainty")  # around it: 10 motions
-    assert len(sure.motions) == len(core.motions) > 1
-    for m, c in zip(sure.motions, core.motions, strict=True):
-        if c.type == "rotation":
-            assert m.type == InHandMotion.ROTATION and m.angle == pytest.approx(c.angle)
-        else:
-            assert m.type == InHandMotion.TRANSLATION
-            assert [m.finger1.x, m.finger1.y, m.finger1.z] == pytest.approx(c.finger1, abs=1e-9)
-    assert sure.certainty == pytest.approx(core.certainty)
+    short = answers[PlanInHand.Request.CRITERION_SHORTEST]
+    sure = answers[PlanInHand.Request.CRITERION_CERTAINTY]
+    for answer, criterion in ((short, "shortest"), (sure, "certainty")):  # each as the core plans it
+        core = plan(working_copy(dmg), Gi, Gd, criterion)
+        assert len(answer.motions) == len(core.motions)
+        for m, c in zip(answer.motions, core.motions, strict=True):
+            if c.type == "rotation":
+                assert m.type == InHandMotion.ROTATION and m.angle == pytest.approx(c.angle)
+            else:
+                assert m.type == InHandMotion.TRANSLATION
+                assert [m.finger1.x, m.finger1.y, m.finger1.z] == pytest.approx(c.finger1, abs=1e-9)
+        assert answer.certainty == pytest.approx(core.certainty)
+
+    def crosses_the_patch(answer) -> bool:
+        """Whether finger 1 slides over the uncertain patch (|x|, |z| < 12 mm) on some translation."""
+        at, crossed = np.asarray(Gi.g1), False
+        for m in answer.motions:
+            if m.type == InHandMotion.TRANSLATION:
+                to = np.array([m.finger1.x, m.finger1.y, m.finger1.z])
+                on = at + np.linspace(0, 1, 50)[:, None] * (to - at)
+                crossed |= bool(np.any((np.abs(on[:, 0]) < 0.012) & (np.abs(on[:, 2]) < 0.012)))
+                at = to
+        return crossed
+
+    assert crosses_the_patch(short) and not crosses_the_patch(sure)  # the most certain goes around it
 
     # overrides: max_it=1 and a wider zeta for one request only
     once = request("box", box_cloud(3000))
