@@ -106,8 +106,9 @@ def test_the_certainty_criterion_reaches_the_search_and_overrides_stay_with_thei
 ):
     """Planted bugs caught: the request's criterion ignored (always the shortest path) or mapped the
     wrong way, or the most certain path straightened across the patch afterwards (params.shortcut in the
-    working tree of this writing: its straight push reports certainty 0.95 over f 0.05); a request's parameter overrides left on the stored graph (its file's header, the
-    next request) or on the node's parameters (the next request plans with max_it=1)."""
+    working tree of this writing: its straight push reports certainty 0.95 over f 0.05); a request's
+    parameter overrides left on the stored graph (its file's header, the next request) or on the
+    node's parameters (the next request plans with max_it=1)."""
     cloud, Gi, Gd = uncertain_patch_box()
     dmg = new_dmg(cloud)  # grown over the whole box: a way around the patch exists
     dmg.grow(dmg.add_task(Gi, Gd), solved=lambda: False, max_it=300)
