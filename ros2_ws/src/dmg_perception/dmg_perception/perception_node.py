@@ -133,7 +133,7 @@ class PerceptionNode(Node):
             "max_pixels": MAX_PIXELS,  # larger depth images and camera_info are refused
             "use_contacts": True,  # the finger pads at the grasp as observations of the hidden side
             "fuse_frames": 1,  # views fused before completing (1: each view alone)
-            "stable_tol": 0.001,  # [m] fused: Po is published once two completions differ less
+            "stable_tol": 0.0015,  # [m] fused: Po is published once two completions differ less
             "skip_links": ["table"],
         }
         for k, v in p.items():
