@@ -70,6 +70,7 @@ class CompletionSettings:
     visible_gap: float = 0.003  # decoded points closer than this to Pv are left to Pv
     mls_k: int = 24  # neighbours of the moving least squares fit of Pv in Po (below 12, e.g. 0: as measured)
     mls_upsample: float = 0.5  # ... points added at this share of Pv's spacing around each (0: none)
+    mls_decoded: int = 0  # neighbours of a moving least squares fit of Pr too (below 12: Pr as decoded)
     contact_weight: float = 1.0  # weight of the finger pads' contact patch C in (2) and (1) (0: unused)
     contact_radius: float = 0.004  # radius of C around each fingertip [m] (0: no patch, in (1) nor in Po)
     min_points: int = 10
@@ -277,7 +278,7 @@ class ShapeCompleter:
         keep = gap > s.visible_gap
         if pads is not None:  # no part of the object inside a finger
             keep &= ~inside_fingers(decoded, pads)
-        Pr = decoded[keep]
+        Pr = mls_resample(decoded[keep], s.mls_decoded, 0.0)[0]  # mls_decoded < 12: as decoded
         Po = np.concatenate([visible, Pr])
         f = np.r_[np.full(len(visible), F_VISIBLE), np.full(len(Pr), F_RECONSTRUCTED)]
         return Completion(
