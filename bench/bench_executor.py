@@ -75,7 +75,14 @@ def run_task(ex: Executor, pt, q0, slip, rows: list, push_ms: list, gripper=None
     for ph in ep.phases:
         ex.checker.set_object_pose(np.linalg.inv(O_T_tcp(ph.grasp)))
         violations += len(
-            check_trajectory(ph.trajectory, ex.arms, ex.checker, rate=1000.0, allowed=ph.allowed)
+            check_trajectory(
+                ph.trajectory,
+                ex.arms,
+                ex.checker,
+                rate=1000.0,
+                allowed=ph.allowed,
+                object_pose=ph.object_pose,
+            )
         )
     try:
         sim = PushSim(ex.arms, pt.shape, q0, pt.H_T_mesh, slip=slip, holder=ex.holder, pusher=ex.pusher)

@@ -99,3 +99,20 @@ def test_an_empty_plan_and_a_bad_configuration_are_refused(setup):
         ex.plan(q0, [], GI, cloud)
     with pytest.raises(ExecutorError):
         ex.plan(q0[:5], [slide(0.015, BOX[0] / 2, -1.0)], GI, cloud)
+
+
+def test_during_a_push_the_object_rides_on_the_pad(setup):
+    """The collision checks of a push move the object with the pusher's pad (it sticks): at the push's
+    end that carried pose is the plan's next grasp, within the IK's 1 mm; at its start, the grasp
+    before. Catches a push checked with the object left where it was (a pusher base passing
+    through the moved object goes unseen) or carried the wrong way."""
+    from dmg_executor.push import O_T_tcp
+
+    ex, shape, cloud, q0 = setup
+    plan = ex.plan(q0, [slide(0.015, BOX[0] / 2, -1.0)], GI, cloud)
+    push = next(ph for ph in plan.phases if ph.phase == Phase.PUSH)
+    contact = next(ph for ph in plan.phases if ph.phase == Phase.CONTACT)
+    start, end = push.object_pose(contact.path[-1]), push.object_pose(push.path[-1])
+    assert np.allclose(start, np.linalg.inv(O_T_tcp(GI)), atol=1e-9)
+    want = np.linalg.inv(O_T_tcp(plan.pushes[0].after))
+    assert np.linalg.norm(end[:3, 3] - want[:3, 3]) < 1.5e-3, (end[:3, 3], want[:3, 3])

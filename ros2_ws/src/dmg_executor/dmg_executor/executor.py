@@ -43,6 +43,7 @@ PHASE_ORDER = [ph.value for ph in Phase]
 TRANSIT_STEP = 0.005  # transit waypoints at most this far apart [m] ...
 TRANSIT_TURN = np.radians(2.5)  # ... and turned [rad]
 TRANSIT_JOINT_STEP = 0.02  # joint-space transit samples at most this far apart [rad]
+NEAR_CHECK_STEP = 0.002  # [rad] configurations checked this densely in contact, push and release
 
 
 @dataclass
@@ -55,6 +56,7 @@ class PhasePlan:
     trajectory: Trajectory
     allowed: frozenset[str]
     grasp: Grasp  # the planned grasp at the end of the phase [object frame]
+    object_pose: Callable[[np.ndarray], np.ndarray] | None = None  # q -> H_T_O while the pusher carries it
 
 
 @dataclass
@@ -166,9 +168,11 @@ class Executor:
             turn = phase_targets(p, world_T_O, np.eye(3), 1, self.pusher, self.holder, self.settings)
             try:
                 turn_path = self.ik.solve_path(q, turn[Phase.PUSH])
-                self.checker.set_object_pose(np.linalg.inv(O_T_tcp(p.before)))
-                for k, q_turn in enumerate(turn_path):  # what collides whereever the pusher is
-                    pairs = self.checker.colliding_pairs(q_turn, self.pusher_pads, {self.holder})
+                for k, q_turn in enumerate(turn_path):  # what collides wherever the pusher is
+                    # the object stays where it is in the world (the pusher holds it), the holder turns
+                    H_T_O = np.linalg.solve(self.arms.tcp_pose(q_turn, self.holder), world_T_O)
+                    self.checker.set_object_pose(H_T_O)
+                    pairs = self.checker.colliding_pairs(q_turn, self.pusher_pads)
                     pairs = [pair for pair in pairs if not set(pair) & self.pusher_geometries]
                     if pairs:
                         raise CollisionError(pairs[0], waypoint=k)
@@ -214,20 +218,17 @@ class Executor:
                 screen.set_object_pose(world_T_H @ np.linalg.inv(O_T_tcp(G)))
             if turn_path is not None and phase == Phase.PUSH:
                 touch = [targets[Phase.CONTACT][-1][self.pusher]]
-                self.checker.set_object_pose(np.linalg.inv(O_T_tcp(p.before)))  # on the holder, as it turns
-                try:
+                try:  # the hand holds the object still at the contact: only the holder's parts move
                     for k, q_turn in enumerate(turn_path):
                         screen.place_still(q_turn)
-                        hit = screen.first_collision(touch, allowed)
+                        hit = screen.first_collision(touch, frozenset(screen.object_pairs))
                         if hit is not None:
                             raise PushPlanningError(
                                 p.index, phase.value, f"the holder turning, at waypoint {k}: collision "
                                 f"between {hit[1][0]} and {hit[1][1]}",
                             )  # fmt: skip
                 finally:
-                    screen.place_still(
-                        turn_path[0]
-                    )  # (the rest of this push's screens start before the turn)
+                    screen.place_still(screen.q)  # (the next screens start before the turn)
                 return
             hit = screen.first_collision([w[self.pusher] for w in waypoints if self.pusher in w], allowed)
             if hit is not None:
@@ -249,19 +250,21 @@ class Executor:
             if phase in (Phase.APPROACH, Phase.RELEASE):
                 G = p.before if phase == Phase.APPROACH else p.after
                 self.checker.set_object_pose(np.linalg.inv(O_T_tcp(G)))
+            carried = self._carried(q, p) if phase == Phase.PUSH else None
             try:
                 path = (
                     self._approach(q, waypoints, allowed, cartesian)
                     if phase == Phase.APPROACH
                     else self.ik.solve_path(q, waypoints)
                 )
-                self._check_collisions(path, allowed)
+                near = phase in (Phase.CONTACT, Phase.PUSH, Phase.RELEASE)
+                self._check_collisions(path, allowed, q, NEAR_CHECK_STEP if near else None, carried)
             except ExecutorError as e:
                 raise PushPlanningError(p.index, phase.value, str(e)) from None
-            paths.append((phase, q, path, allowed))
+            paths.append((phase, q, path, allowed, carried))
             q = path[-1]
         out = []
-        for phase, q_start, path, allowed in paths:
+        for phase, q_start, path, allowed, carried in paths:
             try:
                 traj = time_parametrize(
                     np.r_[q_start[None], path], self.arms, v_scale=SPEED[phase], a_scale=SPEED[phase]
@@ -269,7 +272,7 @@ class Executor:
             except ExecutorError as e:
                 raise PushPlanningError(p.index, phase.value, str(e)) from None
             grasp = p.after if phase in (Phase.PUSH, Phase.RELEASE, Phase.RETREAT) else p.before
-            out.append(PhasePlan(p.index, phase, path, traj, allowed, grasp))
+            out.append(PhasePlan(p.index, phase, path, traj, allowed, grasp, carried))
         return out
 
     def _approach(
@@ -286,15 +289,40 @@ class Executor:
         self._check_collisions(transit, allowed)
         return np.r_[transit, self.ik.solve_path(q_first, waypoints[1:])]
 
-    def _check_collisions(self, path: np.ndarray, allowed: frozenset[str]) -> None:
+    def _carried(self, q_touch: np.ndarray, p: Push) -> Callable[[np.ndarray], np.ndarray]:
+        """q -> H_T_O during a push: the object rides on the pusher's pad from the touch on (the pad
+        sticks; the holder turning about it, or the pusher moving it, changes only H_T_O)."""
+        world_T_O = self.arms.tcp_pose(q_touch, self.holder) @ np.linalg.inv(O_T_tcp(p.before))
+        P_T_O = np.linalg.solve(self.arms.tcp_pose(q_touch, self.pusher), world_T_O)
+
+        def H_T_O(q: np.ndarray) -> np.ndarray:
+            world_T_P = self.arms.tcp_pose(q, self.pusher)
+            return np.linalg.solve(self.arms.tcp_pose(q, self.holder), world_T_P @ P_T_O)
+
+        return H_T_O
+
+    def _check_collisions(
+        self,
+        path: np.ndarray,
+        allowed: frozenset[str],
+        q_from: np.ndarray | None = None,
+        step: float | None = None,
+        object_pose: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
         """CollisionError at the first colliding configuration: the first one with every pair, the
-        rest with the pairs of the sides that move along the path (the others cannot change)."""
+        rest with the pairs of the sides that move along the path (the others cannot change). With
+        `step`, the configurations between waypoints (from q_from on) are checked too, at most `step`
+        rad apart on every joint (near the object, where a 4 mm waypoint step could pass a graze)."""
+        if step is not None:
+            path = _densified(path if q_from is None else np.r_[q_from[None], path], step)
         moving = frozenset(
             side for side in (self.holder, self.pusher)
             if np.any(path[:, self.arms.arm(side).q_idx] != path[0, self.arms.arm(side).q_idx])
         )  # fmt: skip
         for k, qk in enumerate(path):
-            pairs = self.checker.colliding_pairs(qk, allowed, None if k == 0 else moving)
+            if object_pose is not None:  # the object moves in the grasp: every pair with it may change
+                self.checker.set_object_pose(object_pose(qk))
+            pairs = self.checker.colliding_pairs(qk, allowed, None if k == 0 or object_pose else moving)
             if pairs:
                 raise CollisionError(pairs[0], waypoint=k)
 
@@ -339,6 +367,15 @@ class Executor:
                 return done
             done.append(ph)
         return done
+
+
+def _densified(path: np.ndarray, step: float) -> np.ndarray:
+    """The path with configurations interpolated between its waypoints, at most `step` apart per joint."""
+    out = [path[:1]]
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        k = max(1, int(np.ceil(np.max(np.abs(b - a)) / step)))
+        out.append(a + (b - a) * (np.arange(1, k + 1) / k)[:, None])
+    return np.concatenate(out)
 
 
 def _transit(q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:

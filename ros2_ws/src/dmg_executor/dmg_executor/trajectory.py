@@ -401,7 +401,12 @@ class Violation:
 
 
 def check_trajectory(
-    traj: Trajectory, arms: DualArm, checker=None, rate: float = 1000.0, allowed: frozenset[str] = frozenset()
+    traj: Trajectory,
+    arms: DualArm,
+    checker=None,
+    rate: float = 1000.0,
+    allowed: frozenset[str] = frozenset(),
+    object_pose=None,
 ) -> list[Violation]:
     """Every limit the trajectory breaks when sampled at `rate`, and every collision.
 
@@ -419,6 +424,8 @@ def check_trajectory(
             collision check.
         rate: sample rate [Hz].
         allowed: geometry names the checker lets touch the held object (a pusher's finger pads).
+        object_pose: q -> the held object's pose in the holding tcp at q (checker.set_object_pose's
+            argument), for a phase in which the object moves in the grasp (a push); None: it stays.
 
     Returns:
         One Violation per (kind, joint) and per colliding pair; empty when the trajectory is fine.
@@ -438,7 +445,7 @@ def check_trajectory(
     ):
         violations += _limit_violations(arms, kind, t, np.abs(values), limit, DERIVATIVE_TOL * limit)
     if checker is not None:
-        violations += _collisions(checker, t, Q, allowed)
+        violations += _collisions(checker, t, Q, allowed, object_pose)
     return violations
 
 
@@ -462,11 +469,15 @@ def _limit_violations(
     return violations
 
 
-def _collisions(checker, t: np.ndarray, Q: np.ndarray, allowed: frozenset[str]) -> list[Violation]:
+def _collisions(
+    checker, t: np.ndarray, Q: np.ndarray, allowed: frozenset[str], object_pose=None
+) -> list[Violation]:
     """One Violation per colliding pair: its first time and how many samples collide."""
     first: dict[tuple[str, str], float] = {}
     count: dict[tuple[str, str], int] = {}
     for time, q in zip(t, Q, strict=True):
+        if object_pose is not None:
+            checker.set_object_pose(object_pose(q))
         for pair in checker.colliding_pairs(q, allowed):
             first.setdefault(pair, float(time))
             count[pair] = count.get(pair, 0) + 1
