@@ -19,7 +19,11 @@ from dmg_planner.exceptions import PlannerError
 from dmg_planner.grasp import Grasp
 from dmg_planner.planner import new_dmg, plan
 
-BOX = (0.0892, 0.0731, 0.0300)  # the gelatin box held across its 30 mm, its top face to the camera (tag_scene)
+BOX = (
+    0.0892,
+    0.0731,
+    0.0300,
+)  # the gelatin box held across its 30 mm, its top face to the camera (tag_scene)
 GI = Grasp([0, -0.015, 0], [0, 0.015, 0], [1, 0, 0, 0])
 GD = Grasp([0.02, -0.015, 0], [0.02, 0.015, 0], [1, 0, 0, 0])  # the grasp slid 2 cm along +x
 SLIP = dict(share_min=0.4, share_max=0.4, turn_std=0.0, noise_std_m=0.0, noise_std_rad=0.0)  # 40 % lost
@@ -69,7 +73,7 @@ def test_closed_loop_corrects_a_slip_that_open_loop_leaves(setup):
 
     def sense():
         G = eye.measure(view.image(rng), sim.q)
-        seen.append((grasp_errors(G, sim.grasp())[0]))
+        seen.append(grasp_errors(G, sim.grasp())[0])
         return G
 
     loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, sense, replanner(dmg), LoopSettings())
