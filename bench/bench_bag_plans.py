@@ -11,7 +11,9 @@ partial-shape parameters of Sec. V-B unless --param overrides them, most certain
 graph per frame. Reported:
 frames that planned, why the others did not, the distance of the initial grasp's contacts to the
 cloud, whether each plan is valid when replayed kinematically on the true shape (fingertips on the
-object, opening in range, gripper free), the completion and planning times.
+object, opening in range, gripper free), the motions per plan (median, max), how many frames' clouds
+have a push point for the straight slide from the initial grasp (the ray from the grasp centre along
+the slide leaves the cloud there and passes (3)), the completion and planning times.
 
 Levers (docs/BENCHMARKS.md, "Perception to plan"):
     --no-contacts   complete without the grasp's finger pads (perception_node's use_contacts:=false)
@@ -49,6 +51,7 @@ from dmg_perception.self_filter import SelfFilter
 from dmg_perception.shapes import pose, ycb_shape
 from dmg_perception.views import perfect_hidden_side
 from dmg_planner.cloud import ObjectCloud
+from dmg_planner.dmg import motion_cone_ok
 from dmg_planner.exceptions import PlannerError
 from dmg_planner.gripper import GripperModel
 from dmg_planner.params import DMGParams
@@ -138,6 +141,8 @@ def main() -> None:
         at = true_cloud.nearest(contacts)[1]  # the true surface under the fingertips
     outcomes, gaps, noise, graphs, t_complete, t_plan = Counter(), [], [], [], [], []
     offsets = []  # per frame, g1 and g2: the completed cloud under the fingertip, along the true normal
+    motions, straight = [], 0  # motions per plan; frames with a push point for the straight slide
+    slide = (Gd.g1 - Gi.g1)[None]
     for image, js, info in tqdm(recorded, desc="frames", mininterval=2):
         camera = Camera.from_k(info.width, info.height, list(info.k))
         if self_filter is None or self_filter.camera != camera:
@@ -166,6 +171,8 @@ def main() -> None:
             gap = cloud.points[near] - true_cloud.points[at]
             offsets.append(np.einsum("ij,ij->i", gap, true_cloud.normals[at]))
         noise.append(cloud.noise)
+        pp = cloud.push_point(Gi.g1[None], Gi.g2[None], slide)
+        straight += bool(motion_cone_ok(cloud, params, pp, slide)[0])
         t0 = time.perf_counter()
         try:  # as planner_node does: the gripper fitted with the node's parameters, the request's for the rest
             dmg = new_dmg(cloud, base)
@@ -175,6 +182,8 @@ def main() -> None:
             res = plan(dmg, Gi, Gd, "certainty")
             graphs.append((res.success, res.stats["nodes"], res.stats["components"]))
             outcomes["planned" if res.success else f"no plan: {res.message}"] += 1
+            if res.success:
+                motions.append(len(res.motions))
             if res.success and true_cloud is not None:
                 rr = replay(true_cloud, GripperModel.from_config(), Gi, Gd, res.motions)
                 valid += rr.valid
@@ -192,6 +201,9 @@ def main() -> None:
     for why, k in outcomes.most_common():
         if why != "planned":
             print(f"  {k} x {why}")
+    if motions:
+        print(f"motions per plan: median {np.median(motions):g}, max {max(motions)}")
+    print(f"clouds with a push point for the straight slide from the initial grasp: {straight} of {len(gaps)}")
     if gaps:
         print(
             f"initial grasp contacts to the cloud: median {1000 * np.median(gaps):.1f} mm, max {1000 * max(gaps):.1f} mm"

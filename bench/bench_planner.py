@@ -38,6 +38,7 @@ PAPER = dict(
     surface_projection=False,
     merge_pushes=False,
     pusher_reach=False,
+    shortcut=False,
 )
 
 
@@ -83,6 +84,7 @@ def summary(rows: list[dict]) -> dict:
         pressable=sum(r.get("pressable", 0) for r in ok),
         translations=sum(r.get("translations", 0) for r in ok),
         motions_p50=np.median([r["motions"] for r in ok]) if ok else np.nan,
+        motions_max=max([r["motions"] for r in ok], default=np.nan),
         p50=np.percentile(t, 50),
         p95=np.percentile(t, 95),
     )
@@ -91,9 +93,10 @@ def summary(rows: list[dict]) -> dict:
 def table1(args, gripper):
     print(
         "| object | variant | err_p (cm) | err_o % | no solution % | replays valid | pushes pressable "
-        "| motions p50 | time p50 (ms) | time p95 (ms) |"
+        "| motions p50 / max | time p50 (ms) | time p95 (ms) |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
+    motions = {}
     for name in OBJECTS:
         shape = ycb_shape(name)
         P, N = shape.sample_surface(args.points, rng=args.seed + 1)
@@ -101,6 +104,7 @@ def table1(args, gripper):
         tasks = make_tasks(P, N, args.n, args.seed, gripper)
         variants = (
             ("this work", DMGParams()),
+            ("this work, no shortcut", DMGParams(shortcut=False)),
             ("this work, no pusher reach", DMGParams(pusher_reach=False)),
             ("paper setting", DMGParams(**PAPER)),
         )
@@ -110,11 +114,15 @@ def table1(args, gripper):
                 for T in tqdm(tasks, desc=f"{name} {variant}", leave=False)
             ]
             s = summary(rows)
+            motions.setdefault(variant, []).extend(r["motions"] for r in rows if r["success"])
             print(
                 f"| {name} | {variant} | {s['err_p']:.3f} | {s['err_o']:.2f} | {s['no_solution']:.0f} | "
-                f"{s['valid']}/{s['solved']} | {s['pressable']}/{s['translations']} | {s['motions_p50']:.0f} | "
-                f"{s['p50']:.0f} | {s['p95']:.0f} |"
+                f"{s['valid']}/{s['solved']} | {s['pressable']}/{s['translations']} | "
+                f"{s['motions_p50']:.0f} / {s['motions_max']:.0f} | {s['p50']:.0f} | {s['p95']:.0f} |"
             )
+    print()
+    for variant, m in motions.items():
+        print(f"motions per plan, all objects, {variant}: median {np.median(m):g}, max {max(m)}, {len(m)} plans")
 
 
 def scaling(args, gripper):

@@ -50,6 +50,7 @@ class DMGParams:
     surface_projection: bool = True  # beyond the paper: p_b of (5) moved onto its point's tangent plane
     merge_pushes: bool = True  # beyond the paper: consecutive collinear translations become one push
     pusher_reach: bool = True  # beyond the paper: an edge needs a push point some pusher can reach
+    shortcut: bool = True  # beyond the paper: M with the fewest motions along the path (shortcut.py)
     goal_radius: float = bounded(
         0.0, 0.0, 0.1, "m"
     )  # final approach: radius of edges to a desired node; 0: 1.5 le

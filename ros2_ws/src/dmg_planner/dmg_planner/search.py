@@ -12,6 +12,7 @@ from dmg_planner.geometry import angle_about, axis_angle_matrix, matrix_to_quat,
 from dmg_planner.grasp import Grasp
 from dmg_planner.gripper import roll_bins
 from dmg_planner.motions import Motion
+from dmg_planner.shortcut import fewest_motions
 
 CRITERIA = ("shortest", "certainty")
 MERGE_COS = np.cos(np.radians(15.0))  # translations this close in direction may become one push
@@ -129,7 +130,14 @@ def to_motions(dmg: OnlineDMG, path: Path, Gi: Grasp, Gd: Grasp) -> tuple[list[M
     Beyond the paper: where the gripper's approach angle would put an edge's push point beside the
     holding fingers or behind their tips (GripperModel.pusher_can_reach), the gripper first turns to
     the nearest common angle of the edge's nodes from which a pusher can reach it, if there is one.
+    With params.shortcut, M is instead the plan with the fewest motions along the path
+    (shortcut.fewest_motions: straight pushes between its grasps, rotations merged), when one holds
+    Theta at every grasp.
     """
+    if dmg.params.shortcut:
+        best = fewest_motions(dmg, path, Gi, Gd)
+        if best is not None:
+            return best
     nodes = [dmg.nodes[i] for i in path.nodes]
     n_theta = dmg.params.n_theta
     step = 2 * np.pi / n_theta
