@@ -233,9 +233,16 @@ class TagView:
     demand (rgb.render_rgb: the robot's links, the true mesh with the tag's texture, image noise)."""
 
     def __init__(
-        self, sim: PushSim, tag_id: int = 0, size: float = 0.03, scale: float = 1.0, blur: float = 0.0
+        self,
+        sim: PushSim,
+        tag_id: int = 0,
+        size: float = 0.03,
+        scale: float = 1.0,
+        blur: float = 0.0,
+        with_tag: bool = True,
     ):
-        """Raises TagError when no face the camera sees has room for the tag."""
+        """Raises TagError when no face the camera sees has room for the tag (with_tag False: the
+        object is rendered without one)."""
         from dmg_executor import rgb
         from dmg_executor.tag import Tag
 
@@ -246,8 +253,12 @@ class TagView:
         world_T_mesh = sim.world_T_mesh()
         cam = np.linalg.inv(world_T_mesh) @ self.world_T_camera()
         occluders = rgb.robot_occluders(self.shapes(), world_T_mesh)
-        mesh_T_tag = rgb.place_tag(sim.mesh, cam[:3, 3], size, occluders=occluders, camera_in_mesh=cam[:3, 3])
-        self.tag = Tag(int(tag_id), float(size), mesh_T_tag)
+        self.tag = None
+        if with_tag:
+            mesh_T_tag = rgb.place_tag(
+                sim.mesh, cam[:3, 3], size, occluders=occluders, camera_in_mesh=cam[:3, 3]
+            )
+            self.tag = Tag(int(tag_id), float(size), mesh_T_tag)
 
     def world_T_camera(self) -> np.ndarray:
         """The colour camera's optical frame in the world now (forward kinematics)."""

@@ -34,11 +34,10 @@ from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
 import yumi_description as yd
-from dmg_executor import rgb
 from dmg_executor.arms import DualArm
 from dmg_executor.follower import JointTrajectoryFollower, TrajectoryError
-from dmg_executor.sim import HOLD_ARMS, HeldObjectSim, PushSim, stamp
-from dmg_executor.tag import Tag, TagError
+from dmg_executor.sim import HOLD_ARMS, HeldObjectSim, PushSim, TagView, stamp
+from dmg_executor.tag import TagError
 from dmg_executor.world import SlipModel
 from dmg_perception.shapes import pose, ycb_shape
 from dmg_planner.geometry import matrix_to_quat
@@ -102,12 +101,15 @@ class SimNode(Node):
         self.create_timer(1.0 / float(g("joint_state_rate")), self.publish_state)
         if float(g("depth_rate")) > 0:
             self.create_timer(1.0 / float(g("depth_rate")), self.publish_depth)
-        self.tag = None
         if float(g("rgb_rate")) > 0:
-            self.color = rgb.color_camera(scale=float(g("rgb_scale")))
             self.pub_rgb = self.create_publisher(Image, "/kinect/rgb/image_raw", 2)
             self.pub_rgb_info = self.create_publisher(CameraInfo, "/kinect/rgb/camera_info", 2)
-            self.tag = self._place_tag(int(g("tag_id")), float(g("tag_size")))
+            size, scale = float(g("tag_size")), float(g("rgb_scale"))
+            try:
+                self.view = TagView(self.sim, int(g("tag_id")), size, scale)
+            except TagError as e:
+                self.get_logger().warning(f"no AprilTag on the object: {e}")
+                self.view = TagView(self.sim, int(g("tag_id")), size, scale, with_tag=False)
             self.create_timer(1.0 / float(g("rgb_rate")), self.publish_rgb)
         self.get_logger().info(f"simulating the YuMi holding {g('object')} ({self.sim.obj})")
 
@@ -124,25 +126,6 @@ class SimNode(Node):
         H_T_mesh[:3, :3] = Rotation.from_euler("xyz", list(g("object_rpy"))).as_matrix()
         q0 = arms.configuration(right=HOLD_ARMS["right"], left=HOLD_ARMS["left"])
         return PushSim(arms, ycb_shape(str(g("object"))), q0, H_T_mesh, slip=slip)
-
-    def _place_tag(self, tag_id: int, size: float):
-        """The tag glued where the colour camera sees the object at the start (None: no room)."""
-        m = self.render.model
-        world_T_mesh = self.sim.world_T_mesh()
-        cam = np.linalg.inv(world_T_mesh) @ rgb.world_T_color(m, self.render.data, self.sim.q)
-        shapes = yd.link_shapes(m, self.render.collision_model, self.sim.q, skip_links=yd.CAMERA_LINKS)
-        try:
-            mesh_T_tag = rgb.place_tag(
-                self.sim.mesh,
-                cam[:3, 3],
-                size,
-                occluders=rgb.robot_occluders(shapes, world_T_mesh),
-                camera_in_mesh=cam[:3, 3],
-            )
-        except TagError as e:
-            self.get_logger().warning(f"no AprilTag on the object: {e}")
-            return None
-        return Tag(tag_id, size, mesh_T_tag)
 
     def now(self) -> float:
         return time.monotonic() - self.t0
@@ -205,28 +188,12 @@ class SimNode(Node):
 
     def publish_rgb(self) -> None:
         t_ns = time.time_ns()
-        m, q = self.render.model, self.sim.q
-        camera_T_world = np.linalg.inv(rgb.world_T_color(m, self.render.data, q))
-        shapes = yd.link_shapes(m, self.render.collision_model, q, skip_links=yd.CAMERA_LINKS)
-        image = rgb.render_rgb(
-            self.color,
-            camera_T_world,
-            shapes,
-            [(self.sim.mesh, self.sim.world_T_mesh(), self.tag)],
-            rng=self.rng,
-        )
+        image = self.view.image(self.rng)
         h, w, _ = image.shape
-        msg = Image(
-            height=h,
-            width=w,
-            encoding="rgb8",
-            is_bigendian=0,
-            step=3 * w,
-            data=np.ascontiguousarray(image).tobytes(),
-        )
+        msg = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w, data=image.tobytes())
         msg.header.stamp, msg.header.frame_id = stamp(t_ns), RGB_FRAME
         info = self.render.camera_info(t_ns)
-        c = self.color
+        c = self.view.camera
         info.width, info.height, info.header.frame_id = c.width, c.height, RGB_FRAME
         info.k = [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0]
         info.p = [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
