@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dmg_executor.arms import DualArm
-from dmg_executor.exceptions import ExecutorError, PushPlanningError
+from dmg_executor.exceptions import ExecutorError, PushPlanningError, TagNotVisible
 from dmg_executor.executor import Executor
 from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, run_closed_loop
 from dmg_executor.scenario import push_tasks
@@ -68,7 +68,10 @@ def run_task(ex, pt, q0, slip_seed, args) -> dict:
             return {**row, "status": "no tag", "why": str(e)[:80]}
     rng = np.random.default_rng(slip_seed)
     eye = TagGrasp(ex, view.camera, lambda q: view.world_T_camera(), view.tag.id, view.tag.size)
-    eye.anchor(view.image(rng), sim.q)
+    try:
+        eye.anchor(view.image(rng), sim.q)
+    except TagNotVisible as e:
+        return {**row, "status": "tag not seen at the start", "why": str(e)[:80]}
     t_sense = []
 
     def sense():
