@@ -43,7 +43,7 @@ PHASE_ORDER = [ph.value for ph in Phase]
 TRANSIT_STEP = 0.005  # transit waypoints at most this far apart [m] ...
 TRANSIT_TURN = np.radians(2.5)  # ... and turned [rad]
 TRANSIT_JOINT_STEP = 0.02  # joint-space transit samples at most this far apart [rad]
-NEAR_CHECK_STEP = 0.002  # [rad] configurations checked this densely in contact, push and release
+NEAR_CHECK_STEP = 0.005  # [rad] configurations checked this densely in contact, push and release
 
 
 @dataclass

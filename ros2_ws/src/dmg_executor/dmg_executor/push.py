@@ -195,12 +195,11 @@ def rotation_push(index: int, m: Motion, G: Grasp, cloud: ObjectCloud, s: PushSe
             f"to {1000 * s.lever_max:.0f} mm off the grasp line faces a pusher (|n . d| >= {s.normal_min})",
         )
     score = np.where(ok, lever * facing, -np.inf)
-    picks: list[int] = []
-    for k in np.argsort(-score):  # the best few, at least 1 cm apart (the executor tries them in turn)
-        if not np.isfinite(score[k]) or len(picks) == s.rotation_candidates:
-            break
-        if all(np.linalg.norm(cloud.points[k] - cloud.points[j]) > 0.01 for j in picks):
-            picks.append(int(k))
+    picks: list[int] = []  # the best few, at least 1 cm apart (the executor tries them in turn)
+    left = np.flatnonzero(ok)[np.argsort(-score[ok])]
+    while len(left) and len(picks) < s.rotation_candidates:
+        picks.append(int(left[0]))
+        left = left[np.linalg.norm(cloud.points[left] - cloud.points[left[0]], axis=1) > 0.01]
     after = grasp_after(G, m)
     pushes = [
         Push(
