@@ -140,11 +140,11 @@ def test_launch_file_starts_every_node_with_the_yaml(monkeypatch):
         assert any(line.split("=")[0].strip() == s.executable for line in scripts), (s, scripts)
 
 
-def test_setup_installs_the_launch_file_the_yaml_and_dmg_launch(monkeypatch):
+def test_setup_installs_the_launch_file_the_yamls_and_dmg_launch(monkeypatch):
     kw = setup_kwargs(PKG, monkeypatch)
     data = {dest: files for dest, files in kw["data_files"]}
     assert data["share/dmg_executor/launch"] == ["launch/dmg.launch.py"]
-    assert data["share/dmg_executor/config"] == ["config/dmg.yaml"]
+    assert data["share/dmg_executor/config"] == ["config/dmg.yaml", "config/baxter.yaml"]
     assert all((PKG / f).is_file() for files in data.values() for f in files)
     assert "dmg-launch = dmg_executor.launcher:main" in kw["entry_points"]["console_scripts"]
     assert (Path(sys.executable).parent / "dmg-launch").is_file(), "run `make setup`"
