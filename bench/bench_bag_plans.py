@@ -203,7 +203,9 @@ def main() -> None:
             print(f"  {k} x {why}")
     if motions:
         print(f"motions per plan: median {np.median(motions):g}, max {max(motions)}")
-    print(f"clouds with a push point for the straight slide from the initial grasp: {straight} of {len(gaps)}")
+    print(
+        f"clouds with a push point for the straight slide from the initial grasp: {straight} of {len(gaps)}"
+    )
     if gaps:
         print(
             f"initial grasp contacts to the cloud: median {1000 * np.median(gaps):.1f} mm, max {1000 * max(gaps):.1f} mm"

@@ -122,7 +122,9 @@ def table1(args, gripper):
             )
     print()
     for variant, m in motions.items():
-        print(f"motions per plan, all objects, {variant}: median {np.median(m):g}, max {max(m)}, {len(m)} plans")
+        print(
+            f"motions per plan, all objects, {variant}: median {np.median(m):g}, max {max(m)}, {len(m)} plans"
+        )
 
 
 def scaling(args, gripper):
