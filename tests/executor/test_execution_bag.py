@@ -94,10 +94,11 @@ def test_the_tag_on_the_recorded_frames_gives_the_grasps_measured_live(records):
 
 
 def test_perception_on_the_recorded_depth_segments_the_held_box(records):
-    """The first depth frame through the self-filter and segmentation, as perception_node does it: Pv
-    lies on the true box (its recorded pose in the gripper) and covers its visible side. Catches
-    depth replayed with the wrong camera_info, or with the joint states of another instant."""
-    image = next(r for r in records if r.topic == "/kinect/depth/image_raw")
+    """The last depth frame (the push done, the pusher parked) through the self-filter and
+    segmentation, as perception_node does it: Pv lies on the true box where the sim's truth has it
+    then (it has moved in the grasp since the start). Catches depth replayed with the wrong
+    camera_info, or with the joint states of another instant, and a box that did not move."""
+    image = [r for r in records if r.topic == "/kinect/depth/image_raw"][-1]
     msg = image.message()
     info = at_or_before(records, "/kinect/depth/camera_info", image.t_ns)
     js = at_or_before(records, "/joint_states", image.t_ns)
@@ -111,7 +112,7 @@ def test_perception_on_the_recorded_depth_segments_the_held_box(records):
     )
     assert r.Pv is not None and len(r.Pv) > 200, r.message
     H_T_mesh = pose_matrix(at_or_before(records, "/sim/truth/object_pose", image.t_ns))
-    assert np.allclose(H_T_mesh, H_T_BOX, atol=1e-9)  # the start: the box where the session put it
+    assert np.linalg.norm(H_T_mesh[:3, 3] - H_T_BOX[:3, 3]) > 0.005  # pushed since the start
     mesh = make_box(*BOX).mesh()
     import open3d as o3d
 
