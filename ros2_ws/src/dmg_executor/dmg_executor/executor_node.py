@@ -69,7 +69,7 @@ class ExecutorNode(Node):
         for k, v in {
             "holder": "right", "pusher": "left", "planner_graphs_service": "/dmg_planner/manage_graphs",
             "grasp_tol_m": 0.005, "grasp_tol_deg": 5.0, "success_err_p_m": 0.01, "success_err_o_pct": 10.0,
-            "joint_tol": 0.02, "settle_s": 1.0, "joint_state_wait_s": 10.0,
+            "joint_tol": 0.02, "settle_s": 3.0, "joint_state_wait_s": 10.0,
             "closed_loop": True, "tag_id": 0, "tag_size": 0.03, "tag_family": "36h11",
             "rgb_topic": "/kinect/rgb/image_raw", "rgb_info_topic": "/kinect/rgb/camera_info",
             "image_wait_s": 3.0, "plan_service": "/dmg_planner/plan", "replan_timeout_s": 20.0,
