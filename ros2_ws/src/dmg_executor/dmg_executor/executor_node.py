@@ -194,7 +194,8 @@ class ExecutorNode(Node):
 
         def on_motion(r: MotionReport) -> None:
             known["G"] = r.measured or r.planned
-            self._feedback(handle, r.index, r.index + 1, "measure", known["G"], Gd)
+            if r.measured is not None:  # (no tag in view: nothing was measured, the next phase says so)
+                self._feedback(handle, r.index, r.index + 1, "measure", known["G"], Gd)
 
         def sense() -> Grasp:
             if eye is None:
