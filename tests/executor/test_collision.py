@@ -225,3 +225,17 @@ def test_hand_screen_agrees_with_the_full_check_at_the_hands_pose(arms, q_hold):
             away[:3, 3] = [0.0, 0.0, 0.2]
             screen.set_object_pose(away @ arms.tcp_pose(q_hold, "right"))
             assert screen.first_collision([world_T_left]) is None
+
+
+def test_the_broad_phase_answers_as_every_pair_tested(arms, q_hold):
+    """SceneChecker finds collisions through coal's AABB tree; yd.CollisionChecker tests every pair
+    of the same set: on 200 random configurations around the holding pose (about half colliding),
+    the same answer each time. Catches a broad phase built on other pairs or stale placements."""
+    ours, every_pair = SceneChecker(arms), yd.CollisionChecker(arms.model, arms.collision_model)
+    rng = np.random.default_rng(3)
+    answers = []
+    for _ in range(200):
+        q = np.clip(q_hold + rng.normal(0.0, 0.4, q_hold.shape), arms.lower, arms.upper)
+        answers.append((ours.in_collision(q), every_pair.in_collision(q)))
+    assert all(a == b for a, b in answers)
+    assert 30 < sum(a for a, _ in answers) < 170
