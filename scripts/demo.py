@@ -353,13 +353,16 @@ def main() -> int:
             return 1
         listed = call(demo.graphs_client, ManageGraphs.Request())
         print(f"[demo] stored graphs: {list(listed.object_ids)}")
+        from dmg_executor.conversions import motions_from_msgs
         from dmg_planner.draw import draw_graph
         from dmg_planner.graph_file import read_graph
 
         draw_graph(
             read_graph(graph_dir / "hammer.dmg.npz"),
             OUT / "graph.png",
-            title="online DMG on the completed hammer",
+            title="online DMG on the completed hammer (the plan's push points and the two grasps)",
+            motions=motions_from_msgs(first.motions),
+            grasps=(Gi, Gd),
         )
         time.sleep(0.5)  # the last truth message
         final = truth_grasp(demo, H_T_mesh0)

@@ -138,7 +138,7 @@ def run(argv: list[str] | None = None) -> tuple[int, dict]:
         if args.graph_png:
             from dmg_planner.draw import draw_graph
 
-            draw_graph(dmg, args.graph_png, res.path)
+            draw_graph(dmg, args.graph_png, res.path, motions=res.motions, grasps=(Gi, Gd))
             timing["draw"] = time.perf_counter() - t
     except (PlannerError, ValueError, OSError) as e:
         res = PlanResult(False, f"bad input: {e}")
