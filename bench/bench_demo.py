@@ -48,11 +48,12 @@ def main() -> None:
             r = {"success": False, "why": f"timed out after {args.timeout:.0f} s"}
         r["seed"], r["run_s"] = seed, time.perf_counter() - t0
         rows.append(r)
+        v = lambda k, r=r: float("nan") if r.get(k) is None else r[k]  # noqa: E731 (absent or not measured)
         print(
             f"run {seed + 1}/{args.runs}: success={r.get('success')} motions={r.get('motions')} "
-            f"err_p {r.get('err_p_cm', float('nan')):.2f} cm, err_o {r.get('err_o_pct', float('nan')):.2f} % "
-            f"(tag: {r.get('err_p_cm_tag', float('nan')):.2f} cm, {r.get('err_o_pct_tag', float('nan')):.2f} %), "
-            f"clouds tried {r.get('clouds_tried')}, wall {r.get('wall_s', float('nan')):.0f} s",
+            f"err_p {v('err_p_cm'):.2f} cm, err_o {v('err_o_pct'):.2f} % "
+            f"(tag: {v('err_p_cm_tag'):.2f} cm, {v('err_o_pct_tag'):.2f} %), "
+            f"clouds tried {r.get('clouds_tried')}, wall {v('wall_s'):.0f} s",
             flush=True,
         )
     executed = [r for r in rows if r.get("motions")]

@@ -284,7 +284,8 @@ def pictures(Po: PointCloud2, motions, Gi: Grasp, Gd: Grasp, log: list, final: G
     ax.axhline(SUCCESS_O_PCT, color="C1", ls=":")
     ax.set_xlabel("motion executed")
     ax.set_title("error against the desired grasp after each motion (tag)")
-    ax.legend()
+    if steps:
+        ax.legend()
     fig.tight_layout()
     fig.savefig(OUT / "errors.png", dpi=110)
     plt.close(fig)
@@ -371,8 +372,14 @@ def main() -> int:
         p, o = grasp_errors(final, Gd)
         ok = 100 * p <= SUCCESS_P_CM and o <= SUCCESS_O_PCT
         print(f"[demo] executor: {res.message}")
+        tagged = "measured by the tag" in res.message  # else the executor's grasp is the planned one
+        by_tag = (
+            f"by the tag: err_p {100 * res.err_p:.2f} cm, err_o {res.err_o_percent:.2f} %"
+            if tagged
+            else "no tag measurement"
+        )
         print(
-            f"[demo] end, by the tag: err_p {100 * res.err_p:.2f} cm, err_o {res.err_o_percent:.2f} %; "
+            f"[demo] end, {by_tag}; "
             f"by the sim's truth: err_p {100 * p:.2f} cm, err_o {o:.2f} % -> {'SUCCESS' if ok else 'not within'} "
             f"{SUCCESS_P_CM} cm / {SUCCESS_O_PCT} %"
         )
@@ -381,7 +388,8 @@ def main() -> int:
         measures = [e for e in log if e[1] == "measure"]
         result_json.update(
             success=bool(ok and res.motions_done > 0), err_p_cm=100 * p, err_o_pct=o,
-            err_p_cm_tag=100 * res.err_p, err_o_pct_tag=res.err_o_percent, motions=int(res.motions_done),
+            err_p_cm_tag=100 * res.err_p if tagged else None, err_o_pct_tag=res.err_o_percent if tagged else None,
+            motions=int(res.motions_done),
             planned_motions=len(first.motions), executor_message=res.message, measured_after_motions=len(measures),
             **loop_counts(res.message),
         )  # fmt: skip
