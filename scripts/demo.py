@@ -121,12 +121,10 @@ class Demo(Node):
             self.clouds.append(msg)
 
     def _on_truth(self, msg):
-        p, o = msg.pose.position, msg.pose.orientation
-        from dmg_perception.shapes import pose
-        from dmg_planner.geometry import quat_to_matrix
+        from dmg_executor.conversions import pose_from_msg
 
         with self.lock:
-            self.truth = pose((p.x, p.y, p.z), quat_to_matrix([o.w, o.x, o.y, o.z]))
+            self.truth = pose_from_msg(msg)
 
     def _on_image(self, msg):
         with self.lock:

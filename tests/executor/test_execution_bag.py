@@ -13,6 +13,7 @@ import pytest
 import yumi_description as yd
 from dmg_executor.arms import DualArm
 from dmg_executor.bag import bag_summary, read_bag
+from dmg_executor.conversions import pose_from_msg
 from dmg_executor.executor import Executor
 from dmg_executor.feedback import TagGrasp, grasp_errors
 from dmg_executor.recording import BOX, H_T_BOX
@@ -23,7 +24,6 @@ from dmg_perception.pipeline import RobotView, process_frame
 from dmg_perception.segmentation import Segmenter
 from dmg_perception.self_filter import SelfFilter
 from dmg_perception.shapes import make_box
-from dmg_planner.geometry import quat_to_matrix
 from dmg_planner.grasp import Grasp
 
 BAG = Path(__file__).resolve().parents[2] / "bags" / "box_slide_execution"
@@ -37,13 +37,6 @@ def records():
 def at_or_before(records, topic: str, t_ns: int):
     """The message on topic recorded last at or before t_ns."""
     return max((r for r in records if r.topic == topic and r.t_ns <= t_ns), key=lambda r: r.t_ns).message()
-
-
-def pose_matrix(msg) -> np.ndarray:
-    p, o = msg.pose.position, msg.pose.orientation
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = quat_to_matrix([o.w, o.x, o.y, o.z]), [p.x, p.y, p.z]
-    return T
 
 
 def test_the_bag_has_what_a_closed_loop_session_publishes():
@@ -75,7 +68,7 @@ def test_the_tag_on_the_recorded_frames_gives_the_grasps_measured_live(records):
     cx, cy = info.k[2] - roi.x_offset, info.k[5] - roi.y_offset  # the crop's principal point
     camera = Camera(roi.width, roi.height, info.k[0], info.k[4], cx, cy)
     eye = TagGrasp(Executor(arms), camera, lambda q: world_T_color(arms.model, data, q), 0, 0.03)
-    H_T_mesh0 = pose_matrix(at_or_before(records, "/sim/truth/object_pose", frames[0].t_ns))
+    H_T_mesh0 = pose_from_msg(at_or_before(records, "/sim/truth/object_pose", frames[0].t_ns))
     for k, frame in enumerate(frames):
         msg = frame.message()
         image = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width, 3)
@@ -87,7 +80,7 @@ def test_the_tag_on_the_recorded_frames_gives_the_grasps_measured_live(records):
         G = eye.measure(image, q)
         live = Grasp(measured[k - 1]["g1"], measured[k - 1]["g2"], measured[k - 1]["q_wxyz"])
         assert grasp_errors(G, live)[0] < 1e-6 and grasp_errors(G, live)[1] < 1e-4
-        H_T_mesh = pose_matrix(at_or_before(records, "/sim/truth/object_pose", frame.t_ns))
+        H_T_mesh = pose_from_msg(at_or_before(records, "/sim/truth/object_pose", frame.t_ns))
         truth = grasp_in_object_frame(H_T_mesh0, H_T_mesh, G.width)
         e_p, e_o = grasp_errors(G, truth)
         assert e_p < 0.001 and e_o < 0.5, (e_p, e_o)
@@ -111,7 +104,7 @@ def test_perception_on_the_recorded_depth_segments_the_held_box(records):
         raw, "16UC1", camera, world_T_camera, world_T_gripper, shapes, SelfFilter(camera), Segmenter()
     )
     assert r.Pv is not None and len(r.Pv) > 200, r.message
-    H_T_mesh = pose_matrix(at_or_before(records, "/sim/truth/object_pose", image.t_ns))
+    H_T_mesh = pose_from_msg(at_or_before(records, "/sim/truth/object_pose", image.t_ns))
     assert np.linalg.norm(H_T_mesh[:3, 3] - H_T_BOX[:3, 3]) > 0.005  # pushed since the start
     mesh = make_box(*BOX).mesh()
     import open3d as o3d

@@ -47,35 +47,27 @@ def type_name(msg) -> str:
 
 def write_bag(path: str | Path, messages: Iterable[tuple[str, int, object]]) -> Path:
     """Write (topic, t_ns, rclpy message) triples to a new rosbag2 folder at path (MCAP storage)."""
-    path = Path(path)
-    if path.exists():
-        raise BagError(f"{path} exists already; rosbag2 never overwrites a bag")
-    try:
-        with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            connections = {}
-            for topic, t_ns, msg in messages:
-                msgtype = type_name(msg)
-                if topic not in connections:
-                    connections[topic] = writer.add_connection(topic, msgtype, typestore=_TYPESTORE)
-                writer.write(connections[topic], int(t_ns), serialize_message(msg))
-    except WriterError as e:
-        raise BagError(f"cannot write {path}: {e}") from e
-    return path
+    return _write(path, ((t, type_name(m), t_ns, serialize_message(m)) for t, t_ns, m in messages))
 
 
 def write_records(path: str | Path, records: Iterable[Record]) -> Path:
     """Write recorded CDR records (a Recorder's) to a new rosbag2 folder at path (MCAP storage)."""
+    return _write(path, ((r.topic, r.msgtype, r.t_ns, r.data) for r in sorted(records, key=lambda r: r.t_ns)))
+
+
+def _write(path: str | Path, items: Iterable[tuple[str, str, int, bytes]]) -> Path:
+    """(topic, ROS type name, t_ns, CDR bytes) in the order given, to a new rosbag2 folder."""
     path = Path(path)
     if path.exists():
         raise BagError(f"{path} exists already; rosbag2 never overwrites a bag")
     try:
         with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
             connections = {}
-            for r in sorted(records, key=lambda r: r.t_ns):
-                if r.topic not in connections:
-                    connections[r.topic] = writer.add_connection(r.topic, r.msgtype, typestore=_TYPESTORE)
-                writer.write(connections[r.topic], int(r.t_ns), bytes(r.data))
-    except (WriterError, KeyError) as e:
+            for topic, msgtype, t_ns, data in items:
+                if topic not in connections:
+                    connections[topic] = writer.add_connection(topic, msgtype, typestore=_TYPESTORE)
+                writer.write(connections[topic], int(t_ns), bytes(data))
+    except (WriterError, KeyError) as e:  # (KeyError: a type the typestore does not know)
         raise BagError(f"cannot write {path}: {e}") from e
     return path
 

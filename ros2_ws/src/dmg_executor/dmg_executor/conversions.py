@@ -6,8 +6,30 @@ import numpy as np
 
 from dmg_executor.push import MotionType
 from dmg_planner.exceptions import PlannerError
+from dmg_planner.geometry import matrix_to_quat, quat_to_matrix
 from dmg_planner.motions import Motion
 from dmg_planner.planner_node import grasp_from_msg, grasp_to_msg, motion_to_msg  # noqa: F401 (re-exported)
+
+
+def pose_to_msg(T: np.ndarray, frame: str, stamp):
+    """A geometry_msgs/PoseStamped of the 4x4 pose T in `frame` at `stamp` (builtin_interfaces/Time)."""
+    from geometry_msgs.msg import PoseStamped
+
+    msg = PoseStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in T[:3, 3])
+    w, x, y, z = matrix_to_quat(T[:3, :3])
+    msg.pose.orientation.w, msg.pose.orientation.x = float(w), float(x)
+    msg.pose.orientation.y, msg.pose.orientation.z = float(y), float(z)
+    return msg
+
+
+def pose_from_msg(msg) -> np.ndarray:
+    """The 4x4 pose of a geometry_msgs/PoseStamped."""
+    p, o = msg.pose.position, msg.pose.orientation
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = quat_to_matrix([o.w, o.x, o.y, o.z]), [p.x, p.y, p.z]
+    return T
 
 
 def motion_from_msg(m) -> Motion:

@@ -44,7 +44,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 import yumi_description as yd
 from dmg_executor import rgb
-from dmg_executor.conversions import grasp_from_msg, grasp_to_msg, motions_from_msgs
+from dmg_executor.conversions import grasp_from_msg, grasp_to_msg, motions_from_msgs, pose_to_msg
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import Executor, PhasePlan
 from dmg_executor.feedback import LoopSettings, MotionReport, TagGrasp, run_closed_loop
@@ -52,7 +52,7 @@ from dmg_msgs.action import ExecutePlan
 from dmg_msgs.srv import ManageGraphs, PlanInHand
 from dmg_perception.camera import Camera
 from dmg_planner.exceptions import PlannerError
-from dmg_planner.geometry import err_o_percent, err_p, matrix_to_quat
+from dmg_planner.geometry import err_o_percent, err_p
 from dmg_planner.grasp import Grasp
 from dmg_planner.pointcloud2 import msg_to_cloud
 
@@ -261,14 +261,7 @@ class ExecutorNode(Node):
         return G
 
     def _publish_tag(self, eye: TagGrasp, frame: str) -> None:
-        T = eye.last.camera_T_tag
-        msg = PoseStamped()
-        msg.header.stamp, msg.header.frame_id = self.get_clock().now().to_msg(), frame
-        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in T[:3, 3])
-        w, x, y, z = matrix_to_quat(T[:3, :3])
-        msg.pose.orientation.w, msg.pose.orientation.x = float(w), float(x)
-        msg.pose.orientation.y, msg.pose.orientation.z = float(y), float(z)
-        self.pub_tag.publish(msg)
+        self.pub_tag.publish(pose_to_msg(eye.last.camera_T_tag, frame, self.get_clock().now().to_msg()))
 
     def _replan(self, object_id: str, G: Grasp, Gd: Grasp):
         """Motions from G to Gd on the planner's stored graph of object_id (no cloud sent)."""

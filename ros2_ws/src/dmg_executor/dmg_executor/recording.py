@@ -22,19 +22,27 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
+from sensor_msgs.msg import RegionOfInterest
 from std_msgs.msg import String
 
 from dmg_executor.arms import DualArm
+from dmg_executor.conversions import pose_to_msg
 from dmg_executor.executor import Executor
 from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, run_closed_loop
-from dmg_executor.sim import HOLD_ARMS, HeldObjectSim, PushSim, TagView, stamp
+from dmg_executor.sim import (
+    HOLD_ARMS,
+    RGB_FRAME,
+    HeldObjectSim,
+    PushSim,
+    TagView,
+    camera_info,
+    rgb_image,
+    stamp,
+)
 from dmg_executor.world import SlipModel
 from dmg_perception.shapes import make_box, pose
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
-from dmg_planner.geometry import matrix_to_quat
 from dmg_planner.grasp import Grasp
 from dmg_planner.planner import new_dmg, plan
 
@@ -43,19 +51,8 @@ BOX = (0.0892, 0.0731, 0.0300)  # the gelatin box stand-in, held across its 30 m
 # centre 30 mm beyond the fingertips; its top face looks at the colour camera (tests' tag_scene)
 H_T_BOX = pose((0.0, 0.0, 0.030), np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))
 GI = Grasp([0, -0.015, 0], [0, 0.015, 0], [1, 0, 0, 0])
-RGB_FRAME = "kinect_rgb_optical_frame"
 TRUTH_POSE = "/sim/truth/object_pose"
 T0_NS = 1_700_000_000_000_000_000
-
-
-def pose_msg(T: np.ndarray, frame: str, t_ns: int) -> PoseStamped:
-    msg = PoseStamped()
-    msg.header.stamp, msg.header.frame_id = stamp(t_ns), frame
-    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in T[:3, 3])
-    w, x, y, z = matrix_to_quat(T[:3, :3])
-    msg.pose.orientation.w, msg.pose.orientation.x = float(w), float(x)
-    msg.pose.orientation.y, msg.pose.orientation.z = float(y), float(z)
-    return msg
 
 
 def grasp_json(G: Grasp) -> dict:
@@ -82,7 +79,7 @@ class _Recorder:
         if self.ticks % self.joint_every == 0:
             self.depth.q = self.sim.q
             self.out.append(("/joint_states", t, self.depth.joint_state(t)))
-            self.out.append((TRUTH_POSE, t, pose_msg(self.sim.obj.H_T_mesh, "gripper_r_tcp", t)))
+            self.out.append((TRUTH_POSE, t, pose_to_msg(self.sim.obj.H_T_mesh, "gripper_r_tcp", stamp(t))))
         if self.ticks % self.depth_every == 0:
             self.depth_frame()
 
@@ -100,19 +97,10 @@ class _Recorder:
         """Render the colour image now; record its region of interest; return the whole image."""
         image, t = self.view.image(self.rng), self.t_ns()
         x, y, w, h = self.roi
-        c = self.view.camera
-        info = CameraInfo(width=c.width, height=c.height, distortion_model="plumb_bob")
-        info.header.stamp, info.header.frame_id = stamp(t), RGB_FRAME
-        info.d = [0.0] * 5
-        info.k = [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0]
-        info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-        info.p = [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+        info = camera_info(self.view.camera, RGB_FRAME, t)
         info.roi = RegionOfInterest(x_offset=x, y_offset=y, width=w, height=h)
-        crop = np.ascontiguousarray(image[y : y + h, x : x + w])
         self.out.append(("/kinect/rgb/camera_info", t, info))
-        msg = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w, data=crop.tobytes())
-        msg.header.stamp, msg.header.frame_id = stamp(t), RGB_FRAME
-        self.out.append(("/kinect/rgb/image_raw", t, msg))
+        self.out.append(("/kinect/rgb/image_raw", t, rgb_image(image[y : y + h, x : x + w], RGB_FRAME, t)))
         return image
 
     # executor.Robot
@@ -178,7 +166,7 @@ def executed_session(
 
     def detected(G: Grasp | None) -> None:
         t = rec.t_ns()
-        rec.out.append(("/dmg_executor/tag_pose", t, pose_msg(eye.last.camera_T_tag, RGB_FRAME, t)))
+        rec.out.append(("/dmg_executor/tag_pose", t, pose_to_msg(eye.last.camera_T_tag, RGB_FRAME, stamp(t))))
 
     def feedback(index: int, phase: str, G: Grasp, total: int) -> None:
         e_p, e_o = grasp_errors(G, Gd)

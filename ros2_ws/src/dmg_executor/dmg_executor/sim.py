@@ -18,10 +18,32 @@ from dmg_perception.cloud_msg import fill_image
 from dmg_perception.scene import render_frame
 from dmg_perception.shapes import Shape, pose, ycb_shape
 
+RGB_FRAME = "kinect_rgb_optical_frame"  # the colour camera (rgb.depth_T_color from the depth sensor)
+
 
 def stamp(t_ns: int) -> Time:
     """A builtin_interfaces/Time of t_ns nanoseconds."""
     return Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
+
+
+def camera_info(c: Camera, frame: str, t_ns: int) -> CameraInfo:
+    """A camera's CameraInfo (plumb-bob, no distortion)."""
+    msg = CameraInfo(width=c.width, height=c.height, distortion_model="plumb_bob")
+    msg.header.stamp, msg.header.frame_id = stamp(t_ns), frame
+    msg.d = [0.0] * 5
+    msg.k = [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0]
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.p = [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    return msg
+
+
+def rgb_image(image: np.ndarray, frame: str, t_ns: int) -> Image:
+    """An rgb8 sensor_msgs/Image of an (H, W, 3) uint8 array."""
+    h, w, _ = image.shape
+    msg = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w)
+    msg.data = np.ascontiguousarray(image).tobytes()
+    msg.header.stamp, msg.header.frame_id = stamp(t_ns), frame
+    return msg
 
 
 @dataclass
@@ -70,14 +92,7 @@ class HeldObjectSim:
 
     def camera_info(self, t_ns: int) -> CameraInfo:
         """The Kinect's CameraInfo (plumb-bob, no distortion)."""
-        c = self.camera
-        msg = CameraInfo(width=c.width, height=c.height, distortion_model="plumb_bob")
-        msg.header.stamp, msg.header.frame_id = stamp(t_ns), yd.CAMERA_FRAME
-        msg.d = [0.0] * 5
-        msg.k = [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0]
-        msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-        msg.p = [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
-        return msg
+        return camera_info(self.camera, yd.CAMERA_FRAME, t_ns)
 
     def joint_state(self, t_ns: int) -> JointState:
         """The robot's joint positions, named as the YuMi driver names them."""

@@ -35,17 +35,25 @@ from trajectory_msgs.msg import JointTrajectory
 
 import yumi_description as yd
 from dmg_executor.arms import DualArm
+from dmg_executor.conversions import pose_to_msg
 from dmg_executor.follower import JointTrajectoryFollower, TrajectoryError
-from dmg_executor.sim import HOLD_ARMS, HeldObjectSim, PushSim, TagView, stamp
+from dmg_executor.sim import (
+    HOLD_ARMS,
+    RGB_FRAME,
+    HeldObjectSim,
+    PushSim,
+    TagView,
+    camera_info,
+    rgb_image,
+    stamp,
+)
 from dmg_executor.tag import TagError
 from dmg_executor.world import SlipModel
 from dmg_perception.shapes import pose, ycb_shape
-from dmg_planner.geometry import matrix_to_quat
 
 ARMS_TOPIC = "/yumi_arms_controller/joint_trajectory"
 GRIPPER_TOPIC = "/yumi_gripper_{s}_controller/joint_trajectory"
 TRUTH_POSE, TRUTH_HELD = "/sim/truth/object_pose", "/sim/truth/held"
-RGB_FRAME = "kinect_rgb_optical_frame"  # the colour camera (rgb.depth_T_color from the depth sensor)
 
 
 class SimNode(Node):
@@ -167,14 +175,8 @@ class SimNode(Node):
         t_ns = time.time_ns()
         self.render.q = self.sim.q
         self.pub_js.publish(self.render.joint_state(t_ns))
-        T = self.sim.obj.H_T_mesh
-        w, x, y, z = matrix_to_quat(T[:3, :3])
-        msg = PoseStamped()
-        msg.header.stamp, msg.header.frame_id = stamp(t_ns), yd.GRIPPER_FRAMES[self.sim.holder]["tcp"]
-        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in T[:3, 3])
-        msg.pose.orientation.w, msg.pose.orientation.x = float(w), float(x)
-        msg.pose.orientation.y, msg.pose.orientation.z = float(y), float(z)
-        self.pub_pose.publish(msg)
+        tcp = yd.GRIPPER_FRAMES[self.sim.holder]["tcp"]
+        self.pub_pose.publish(pose_to_msg(self.sim.obj.H_T_mesh, tcp, stamp(t_ns)))
         self.pub_held.publish(Bool(data=bool(self.sim.held)))
 
     def publish_depth(self) -> None:
@@ -188,16 +190,8 @@ class SimNode(Node):
 
     def publish_rgb(self) -> None:
         t_ns = time.time_ns()
-        image = self.view.image(self.rng)
-        h, w, _ = image.shape
-        msg = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w, data=image.tobytes())
-        msg.header.stamp, msg.header.frame_id = stamp(t_ns), RGB_FRAME
-        info = self.render.camera_info(t_ns)
-        c = self.view.camera
-        info.width, info.height, info.header.frame_id = c.width, c.height, RGB_FRAME
-        info.k = [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0]
-        info.p = [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
-        self.pub_rgb_info.publish(info)
+        msg = rgb_image(self.view.image(self.rng), RGB_FRAME, t_ns)
+        self.pub_rgb_info.publish(camera_info(self.view.camera, RGB_FRAME, t_ns))
         self.pub_rgb.publish(msg)
 
 
