@@ -164,21 +164,6 @@ class GripperModel:
         free = (blocked[:, :n_theta] + blocked[:, n_theta:]) < self.min_hits
         free[full] = False
         return free
-        k_lo = np.ceil((centre - beta) / step - 1e-9).astype(int)
-        k_hi = np.floor((centre + beta) / step + 1e-9).astype(int)
-        keep = k_hi >= k_lo
-        row, k_lo, k_hi = row[keep], k_lo[keep], k_hi[keep]
-        wide = np.bincount(row[k_hi - k_lo + 1 >= n_theta], minlength=m)
-        full = wide >= self.min_hits
-        shift = np.floor_divide(k_lo, n_theta) * n_theta
-        k_lo, k_hi = k_lo - shift, np.minimum(k_hi - shift, 2 * n_theta - 1)
-        diff = np.zeros((m, 2 * n_theta + 1), int)
-        np.add.at(diff, (row, k_lo), 1)
-        np.add.at(diff, (row, k_hi + 1), -1)
-        blocked = np.cumsum(diff, axis=1)[:, : 2 * n_theta]
-        free = (blocked[:, :n_theta] + blocked[:, n_theta:]) < self.min_hits
-        free[full] = False
-        return free
 
     def collisions(self, P: np.ndarray, g1: np.ndarray, R: np.ndarray, width: float) -> int:
         """Number of points P inside the gripper at finger-1 contact g1, orientation R (columns x y z)."""
