@@ -49,37 +49,4 @@ def __dir__():
     return sorted(set(globals()) | set(_MODULE_OF))
 
 
-__all__ = [
-    "ARM_JOINTS",
-    "BODY_FRAME",
-    "CAMERA_FRAME",
-    "CAMERA_LINKS",
-    "GRIPPER_FRAMES",
-    "GRIPPER_JOINTS",
-    "JOINT_STATE_NAMES",
-    "NEUTRAL",
-    "RIGHT_ARM_IN_VIEW",
-    "SIDES",
-    "CollisionChecker",
-    "ConfigNotFoundError",
-    "ConfigurationError",
-    "LinkShape",
-    "UnknownFrameError",
-    "YumiDescriptionError",
-    "arm_values",
-    "check_configuration",
-    "config_path",
-    "configuration",
-    "configuration_from_joint_positions",
-    "frame_pose",
-    "in_self_collision",
-    "joint_positions",
-    "link_shapes",
-    "load_config",
-    "load_models",
-    "neutral_configuration",
-    "relative_pose",
-    "self_collision_pairs",
-    "share_directory",
-    "urdf_path",
-]
+__all__ = sorted(_MODULE_OF)  # every name of _SOURCES, loaded on first use
