@@ -84,12 +84,8 @@ class _Recorder:
             self.depth_frame()
 
     def depth_frame(self) -> None:
-        import yumi_description as yd
-
         r, t = self.depth, self.t_ns()
-        r.q, r.tcp_T_object = self.sim.q, self.sim.obj.H_T_mesh
-        r.world_T_tcp = self.sim.arms.tcp_pose(self.sim.q, self.sim.holder)
-        r.world_T_camera = yd.frame_pose(r.model, r.data, self.sim.q, yd.CAMERA_FRAME)
+        r.follow(self.sim)
         self.out.append(("/kinect/depth/camera_info", t, r.camera_info(t)))
         self.out.append(("/kinect/depth/image_raw", t, r.depth_image(t, self.rng)))
 

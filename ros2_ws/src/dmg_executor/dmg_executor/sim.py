@@ -84,6 +84,12 @@ class HeldObjectSim:
             raise ValueError("the grasp line does not pass through the object: hold it elsewhere")
         return float(np.ptp(tcp_P[near_line, 1]))
 
+    def follow(self, sim: PushSim) -> None:
+        """Render what a PushSim has now: its configuration and the object where its pushes put it."""
+        self.q, self.tcp_T_object = sim.q, sim.obj.H_T_mesh
+        self.world_T_tcp = sim.arms.tcp_pose(sim.q, sim.holder)
+        self.world_T_camera = yd.frame_pose(self.model, self.data, sim.q, yd.CAMERA_FRAME)
+
     def depth(self, rng: np.random.Generator) -> np.ndarray:
         """A noisy Kinect depth image [m, NaN where there is no reading]."""
         shapes = yd.link_shapes(self.model, self.collision_model, self.q, skip_links=yd.CAMERA_LINKS)

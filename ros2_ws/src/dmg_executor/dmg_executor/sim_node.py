@@ -182,9 +182,7 @@ class SimNode(Node):
     def publish_depth(self) -> None:
         t_ns = time.time_ns()
         r = self.render
-        r.q, r.tcp_T_object = self.sim.q, self.sim.obj.H_T_mesh
-        r.world_T_tcp = self.sim.arms.tcp_pose(self.sim.q, self.sim.holder)
-        r.world_T_camera = yd.frame_pose(r.model, r.data, self.sim.q, yd.CAMERA_FRAME)
+        r.follow(self.sim)
         self.pub_info.publish(r.camera_info(t_ns))
         self.pub_depth.publish(r.depth_image(t_ns, self.rng))
 
