@@ -146,6 +146,7 @@ class PerceptionNode(Node):
         self.camera: Camera | None = None
         self.self_filter: SelfFilter | None = None
         self.joint_stamps: collections.deque = collections.deque(maxlen=200)
+        self.last_joint_stamp: float | None = None
         self.joint_msgs: collections.deque = collections.deque(maxlen=200)
         self.last_completion = -np.inf
         self.last_depth_stamp = -np.inf
@@ -197,13 +198,16 @@ class PerceptionNode(Node):
 
     def on_joint_state(self, msg: JointState) -> None:
         t = stamp_seconds(msg.header.stamp)
-        if self.joint_stamps and t < self.joint_stamps[-1]:
+        # against the last joint state received, not the buffer: a depth frame of the new timeline
+        # may have emptied the buffer first (restart_timeline)
+        if self.last_joint_stamp is not None and t < self.last_joint_stamp:
             self.get_logger().warn(
-                f"joint_states stamps went back {self.joint_stamps[-1] - t:.3f} s (a bag played again?): "
+                f"joint_states stamps went back {self.last_joint_stamp - t:.3f} s (a bag played again?): "
                 f"the {len(self.joint_stamps)} buffered joint states are dropped"
             )
             self.joint_stamps.clear()
             self.joint_msgs.clear()
+        self.last_joint_stamp = t
         self.joint_stamps.append(t)
         self.joint_msgs.append(msg)
 
