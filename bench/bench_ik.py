@@ -1,7 +1,11 @@
 #!/usr/bin/env python3
-"""Motion layer timings: DualArmIK (pink + daqp) per target and per path waypoint, push paths, 1 kHz checks.
+"""Motion layer timings: DualArmIK (pink's differential IK, daqp) per target and per path waypoint, push paths, 1 kHz checks.
 
 Run: nice .venv/bin/python bench/bench_ik.py [--targets 200] [--paths 40] [--pushes 20] [--seed 0]
+        [--backend qp|pink]
+
+--backend picks how DualArmIK solves pink's QP (ik.py): "qp" (default, built in ik.py, daqp on the
+limit box) or "pink" (pink.solve_ik); the same steps, so the same answers and only the times differ.
 
 From the FACING pose (arms.FACING: both grippers in front of the body, 0.2 m apart):
 - random targets: tcp poses of configurations drawn around FACING (N(0, 0.3 rad) per joint, clipped
@@ -178,10 +182,11 @@ def main() -> None:
     parser.add_argument("--paths", type=int, default=40, help="5 cm straight-line paths")
     parser.add_argument("--pushes", type=int, default=20, help="push paths (4 phases each)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--backend", default="qp", choices=("qp", "pink"), help="DualArmIK backend")
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     arms = DualArm.from_config()
-    ik = TimedIK(arms, seed=args.seed)
+    ik = TimedIK(arms, seed=args.seed, backend=args.backend)
     q0 = arms.configuration(**FACING, finger=0.01)
     targets = bench_targets(arms, ik, q0, args.targets, rng)
     lines, line_paths = bench_lines(arms, ik, q0, args.paths, rng)
@@ -191,7 +196,8 @@ def main() -> None:
         print(name, {k: round(v, 3) if isinstance(v, float) else v for k, v in figures.items()})
     print(
         json.dumps(
-            {"targets": targets, "lines": lines, "pushes": pushes, "checks": checks, "seed": args.seed}
+            {"targets": targets, "lines": lines, "pushes": pushes, "checks": checks, "seed": args.seed,
+             "backend": args.backend}
         )
     )
 

@@ -1,4 +1,4 @@
-"""DualArmIK: tcp pose targets to joints with pink, one arm or both, single targets and paths."""
+"""DualArmIK: tcp pose targets to joints with pink's differential IK, one arm or both, single targets and paths."""
 
 import numpy as np
 import pytest
@@ -169,3 +169,58 @@ def test_restarts_rescue_a_seed_that_stalls(arms, q_ready):
     q = ik.solve(q_ready, targets)
     position_error, orientation_error = ik.errors(q, targets)["right"]
     assert position_error <= POS_TOL and orientation_error <= ROT_TOL
+
+
+def _pink_step(ik, problem, q, targets, seed):
+    """pink.solve_ik's displacement for one step of `problem` at the reduced q (the reference)."""
+    import pink
+    import pinocchio as pin
+
+    for side, task in problem.tasks.items():
+        task.set_target(pin.SE3(targets[side]))
+    problem.posture.set_target(ik._posture(seed)[problem.q_idx])
+    configuration = pink.Configuration(problem.model, problem.data, q)
+    tasks = [*problem.tasks.values(), problem.posture]
+    return ik.dt * pink.solve_ik(configuration, tasks, ik.dt, solver="daqp", limits=problem.limits, damping=1e-8)
+
+
+@pytest.mark.parametrize("sides", [("right",), ("left",), ("right", "left")])
+def test_the_qp_backend_takes_pinks_step(arms, q_ready, sides):
+    """The QP built here (objective, limit box) gives pink.solve_ik's step: free, at the velocity
+    limit (a far target) and against a joint limit (a joint 5 mrad from its upper limit, pushed past
+    it). Catches a wrong sign or weight in H or c, a dropped posture term, a limit left out of the box."""
+    import pinocchio as pin
+
+    ik = DualArmIK(arms)
+    problem = ik._problems[sides]
+    near, past = q_ready.copy(), q_ready.copy()
+    j = arms.arm(sides[0]).q_idx[3]
+    near[j], past[j] = arms.upper[j] - 0.005, arms.upper[j] + 0.3
+    cases = [
+        (q_ready, random_targets(arms, q_ready, sides, n=1, sigma=0.05, seed=1)[0]),  # free
+        (q_ready, random_targets(arms, q_ready, sides, n=1, sigma=1.0, seed=2)[0]),  # velocity limit
+        (near, {s: arms.tcp_pose(past, s) for s in sides}),  # joint limit (the target lies past it)
+    ]
+    active = {"velocity": False, "position": False}
+    for seed, targets in cases:
+        q = seed[problem.q_idx]
+        goals = {s: pin.SE3(targets[s]) for s in sides}
+        H, c, _ = ik._objective(problem, q, goals, ik._posture(seed)[problem.q_idx])
+        dq = ik._step(problem, q, H, c)
+        np.testing.assert_allclose(dq, _pink_step(ik, problem, q, targets, seed), atol=1e-9)
+        active["velocity"] |= bool(np.any(np.isclose(np.abs(dq), problem.velocity * ik.dt)))
+        active["position"] |= bool(np.any(np.isclose(dq, 0.5 * (problem.upper - q))))
+    assert all(active.values()), active  # both limits were met, so the box was tested
+
+
+def test_both_backends_give_the_same_solutions(arms, q_ready):
+    """Whole solves (iterations, convergence, restarts) agree between the backends."""
+    qp, reference = DualArmIK(arms), DualArmIK(arms, backend="pink")
+    for sides in [("right",), ("left",), ("right", "left")]:
+        for targets in random_targets(arms, q_ready, sides, n=4, seed=3):
+            np.testing.assert_allclose(qp.solve(q_ready, targets), reference.solve(q_ready, targets), atol=1e-7)
+
+
+def test_an_unknown_backend_is_refused(arms):
+    with pytest.raises(ExecutorError, match="backend must be one of"):
+        DualArmIK(arms, backend="osqp")

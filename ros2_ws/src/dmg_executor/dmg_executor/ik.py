@@ -1,4 +1,4 @@
-"""Dual-arm inverse kinematics on pink: tcp pose targets for one or both arms to a full q.
+"""Dual-arm inverse kinematics, pink's differential IK: tcp pose targets for one or both arms to a full q.
 
 Each call iterates pink's differential IK (one QP per step, solver daqp) from a seed: a `FrameTask` on
 the tcp frame of every side with a target, a `PostureTask` towards the seed with every joint kept
@@ -8,12 +8,24 @@ velocity limits (the latter bound each step to velocity_limit x dt). The QP runs
 that holds only the arm joints of the sides with a target (pin.buildReducedModel locks the other
 arm and the fingers), so the fingers and an arm without a target never move. When a seed stalls or
 runs out of iterations, it restarts from the seed perturbed at random; the first seed is always q0.
+
+Two backends build and solve that same QP. backend="pink" calls pink.solve_ik with the tasks and
+limits above. backend="qp" (the default) builds pink's objective itself, term for term (FrameTask:
+H = (WJ)^T WJ, c = (We)^T WJ with J = -Jlog6(T_tb) J_b and e = log6(T_bt); PostureTask: cost^2 (q - q*);
+Tikhonov damping), and gives daqp both limits as the one box they are (every YuMi arm joint is
+revolute: lb = max(gain (q_min - q), -v_max dt), ub = min(gain (q_max - q), v_max dt)): the same
+step, without pink's per-step Python (Configuration, task objects, qpsolvers' Problem). Tests check
+that both give the same step and the same solutions; bench/bench_ik.py --backend compares their speed.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+from ctypes import c_int
+
+import daqp
 import numpy as np
 import pink
 import pinocchio as pin
@@ -26,6 +38,9 @@ from dmg_executor.exceptions import ExecutorError, NoIKSolution, PathDiscontinui
 CONVERGED = 0.1  # a seed stops once both residuals are under this fraction of the tolerances
 STALL_RATIO = 0.995  # a seed stalls when its error has not shrunk below this ratio in STALL_ITERATIONS
 STALL_ITERATIONS = 10
+DAMPING = 1e-8  # Tikhonov damping of the QP [cost]^2 / [rad]
+BACKENDS = ("qp", "pink")
+_EYE3 = np.eye(3)
 
 
 @dataclass
@@ -38,6 +53,15 @@ class _Problem:
     tasks: dict[str, FrameTask]
     posture: PostureTask
     limits: list
+    frame_ids: dict[str, int]  # side -> tcp frame id in the reduced model
+    lower: np.ndarray  # the reduced model's joint limits [rad] ...
+    upper: np.ndarray
+    velocity: np.ndarray  # ... and velocity limits [rad/s]
+    config_limit_gain: float  # ConfigurationLimit's share of the distance to a limit allowed in one step
+    W: np.ndarray  # FrameTask weights: position_cost x3, orientation_cost x3
+    H_posture: np.ndarray  # the PostureTask's and the damping's share of H: (posture_cost^2 + DAMPING) I
+    A_none: np.ndarray  # daqp's general constraints: none (0 x nv), every bound is a simple bound
+    sense: np.ndarray  # daqp's constraint kinds: 0 (inequality) for each bound
 
 
 class DualArmIK:
@@ -56,6 +80,8 @@ class DualArmIK:
         restart_sigma: standard deviation of the perturbation of a restart [rad].
         max_joint_step: largest change of one joint between consecutive path waypoints [rad].
         limit_margin: how far inside its limits the posture target keeps each joint [rad].
+        backend: "qp" (pink's QP built here and solved by daqp) or "pink" (pink.solve_ik); the same
+            step either way (module docstring).
     """
 
     def __init__(
@@ -71,7 +97,11 @@ class DualArmIK:
         max_joint_step: float = 0.3,
         limit_margin: float = 0.2,
         seed: int = 0,
+        backend: str = "qp",
     ) -> None:
+        if backend not in BACKENDS:
+            raise ExecutorError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        self.backend = backend
         for name, value in (("dt", dt), ("max_joint_step", max_joint_step), ("position_cost", position_cost)):
             if not value > 0:
                 raise ExecutorError(f"{name} must be positive, got {value}")
@@ -93,7 +123,10 @@ class DualArmIK:
         }
 
     def __repr__(self) -> str:
-        return f"DualArmIK(dt={self.dt}, max_iterations={self.max_iterations}, restarts={self.restarts})"
+        return (
+            f"DualArmIK(dt={self.dt}, max_iterations={self.max_iterations}, restarts={self.restarts}, "
+            f"backend={self.backend!r})"
+        )
 
     def _build_problem(self, sides: tuple[str, ...]) -> _Problem:
         """Reduced model with the arm joints of `sides` only, its tasks and limits."""
@@ -107,8 +140,20 @@ class DualArmIK:
             for side in sides
         }
         posture = PostureTask(cost=self.posture_cost)
-        limits = [ConfigurationLimit(model), VelocityLimit(model)]
-        return _Problem(model, model.createData(), q_idx, tasks, posture, limits)
+        configuration_limit = ConfigurationLimit(model)
+        limits = [configuration_limit, VelocityLimit(model)]
+        if not all(model.joints[j].nq == model.joints[j].nv == 1 for j in range(1, model.njoints)):
+            raise ExecutorError("the qp backend needs one-dof joints (q difference = subtraction)")
+        frame_ids = {side: model.getFrameId(task.frame) for side, task in tasks.items()}
+        return _Problem(
+            model, model.createData(), q_idx, tasks, posture, limits, frame_ids,
+            model.lowerPositionLimit.copy(), model.upperPositionLimit.copy(), model.velocityLimit.copy(),
+            configuration_limit.config_limit_gain,
+            np.r_[np.full(3, self.position_cost), np.full(3, self.orientation_cost)],
+            (self.posture_cost**2 + DAMPING) * np.eye(model.nv),
+            np.zeros((0, model.nv)),
+            np.zeros(model.nv, dtype=c_int),
+        )  # fmt: skip
 
     def solve(
         self,
@@ -193,7 +238,63 @@ class DualArmIK:
     def _descend(
         self, seed: np.ndarray, targets: dict[str, np.ndarray], pos_tol: float, rot_tol: float
     ) -> tuple[np.ndarray, dict[str, tuple[float, float]]]:
-        """Iterate pink from one seed; the final q and its errors per side."""
+        """Iterate the differential IK from one seed; the final q and its errors per side."""
+        if self.backend == "pink":
+            return self._descend_pink(seed, targets, pos_tol, rot_tol)
+        problem = self._problems[tuple(s for s in SIDES if s in targets)]
+        goals = {side: pin.SE3(targets[side]) for side in problem.tasks}
+        q = seed[problem.q_idx].copy()
+        q_posture = self._posture(seed)[problem.q_idx]
+        history: list[float] = []
+        for _ in range(self.max_iterations):
+            H, c, error = self._objective(problem, q, goals, q_posture)
+            history.append(_score(error, pos_tol, rot_tol))
+            if self._within(error, CONVERGED * pos_tol, CONVERGED * rot_tol):
+                break
+            if len(history) > STALL_ITERATIONS and history[-1] > STALL_RATIO * history[-1 - STALL_ITERATIONS]:
+                break
+            q = q + self._step(problem, q, H, c)
+        else:
+            error = self._objective(problem, q, goals, q_posture)[2]
+        out = seed.copy()
+        out[problem.q_idx] = q
+        return out, error
+
+    def _objective(
+        self, problem: _Problem, q: np.ndarray, goals: dict[str, pin.SE3], q_posture: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, tuple[float, float]]]:
+        """pink's QP objective (H, c) at the reduced q, and the errors per side, from one kinematics pass."""
+        model, data = problem.model, problem.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        H = problem.H_posture.copy()
+        c = self.posture_cost**2 * (q - q_posture)
+        W = problem.W
+        error = {}
+        for side, fid in problem.frame_ids.items():
+            b_T_t = data.oMf[fid].actInv(goals[side])
+            e = pin.log6(b_T_t).vector
+            WJ = W[:, None] * (pin.Jlog6(b_T_t.inverse()) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL))
+            H += WJ.T @ WJ  # J = -Jlog6 J_b: the signs of WJ cancel in H ...
+            c -= (W * e) @ WJ  # ... not in c = (We)^T (W J)
+            p, r = b_T_t.translation, e[3:]
+            error[side] = (math.sqrt(p @ p), math.sqrt(r @ r))
+        return H, c, error
+
+    def _step(self, problem: _Problem, q: np.ndarray, H: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """The QP's minimiser dq within the box of the configuration and velocity limits."""
+        reach = problem.velocity * self.dt
+        upper = np.minimum(problem.config_limit_gain * (problem.upper - q), reach)
+        lower = np.maximum(problem.config_limit_gain * (problem.lower - q), -reach)
+        dq, _, exitflag, _ = daqp.solve(H, c, problem.A_none, upper, lower, problem.sense)
+        if exitflag <= 0:
+            raise ExecutorError(f"the IK's QP has no solution (daqp exit flag {exitflag})")
+        return dq
+
+    def _descend_pink(
+        self, seed: np.ndarray, targets: dict[str, np.ndarray], pos_tol: float, rot_tol: float
+    ) -> tuple[np.ndarray, dict[str, tuple[float, float]]]:
+        """Iterate pink.solve_ik from one seed; the final q and its errors per side."""
         problem = self._problems[tuple(s for s in SIDES if s in targets)]
         for side, task in problem.tasks.items():
             task.set_target(pin.SE3(targets[side]))
@@ -209,7 +310,7 @@ class DualArmIK:
                 break
             velocity = pink.solve_ik(
                 configuration, [*problem.tasks.values(), problem.posture], self.dt, solver="daqp",
-                limits=problem.limits, damping=1e-8,
+                limits=problem.limits, damping=DAMPING,
             )  # fmt: skip
             configuration.integrate_inplace(velocity, self.dt)
         else:
@@ -252,7 +353,7 @@ class DualArmIK:
             if T.shape != (4, 4) or not np.all(np.isfinite(T)):
                 raise ExecutorError(f"the {side} target must be a finite 4x4 pose, got shape {T.shape}")
             R = T[:3, :3]
-            if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            if not np.abs(R.T @ R - _EYE3).max() <= 1e-6 or np.linalg.det(R) < 0:
                 raise ExecutorError(f"the {side} target's rotation is not a rotation matrix:\n{R}")
             checked[side] = T
         return q0, checked
