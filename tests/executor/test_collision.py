@@ -202,6 +202,19 @@ def test_moving_sides_check_only_their_pairs(arms, q_table):
     assert checker.colliding_pairs(q_table) == everything  # each set of pairs is its own
 
 
+def test_the_object_alone_can_be_the_moving_part(arms, q_table):
+    """moving={"left", "object"} (the object moving in a still holder's grasp, as during a push)
+    finds the object in the table but not the holder's fingers there. Catches an OBJECT member
+    ignored (the object's pairs dropped) or taken for the whole holder."""
+    from dmg_executor.collision import OBJECT
+
+    cube = box_surface([-0.015, -0.015, -0.04], [0.015, 0.015, -0.01])
+    checker = SceneChecker(arms, cube, holder="right")
+    pairs = checker.colliding_pairs(q_table, moving={"left", OBJECT})
+    assert ("table_0", "object") in pairs
+    assert all("object" in pair for pair in pairs)
+
+
 def test_hand_screen_agrees_with_the_full_check_at_the_hands_pose(arms, q_hold):
     """The left hand alone, at the left tcp pose of q_hold, against the bar held by the right gripper:
     the same pairs as the full check where the bar reaches 10 mm past the fingertips, none where it

@@ -211,13 +211,13 @@ class DualArm:
     def self_collision_pairs(self) -> list[tuple[int, int]]:
         """Geometry index pairs of the collision model to check: yumi_description's for the YuMi,
         robot.generic_collision_pairs (the same rule on the robot's own URDF, minus its SRDF's) else."""
-        if self.robot.is_yumi:
-            return yd.self_collision_pairs(self.model, self.collision_model)
-        if self._pairs is None:
-            self._pairs = generic_collision_pairs(
-                self.model, self.collision_model, self.robot.urdf, self.robot.srdf
+        if self._pairs is None:  # (made once: the YuMi's take 2 ms, and every set_object asks)
+            self._pairs = (
+                yd.self_collision_pairs(self.model, self.collision_model)
+                if self.robot.is_yumi
+                else generic_collision_pairs(self.model, self.collision_model, self.robot.urdf, self.robot.srdf)
             )
-        return self._pairs
+        return list(self._pairs)
 
     def gripper(self, side: str) -> dict:
         """The gripper numbers of one side (gripper.yaml's keys; closed_opening, 0 if absent)."""
@@ -278,6 +278,11 @@ class DualArm:
             raise ExecutorError(f"an arm takes {n} finite joint values, got shape {values.shape}")
         q[self.arm(side).q_idx] = values
         return q
+
+    def tcp_poses(self, q: np.ndarray) -> dict[str, pin.SE3]:
+        """side -> world_T_tcp (a pin.SE3, copied) of both grippers at q, from one forward kinematics pass."""
+        pin.framesForwardKinematics(self.model, self.data, self.check_q(q))
+        return {side: pin.SE3(self.data.oMf[self.arms[side].tcp_frame_id]) for side in SIDES}
 
     def tcp_pose(self, q: np.ndarray, side: str) -> np.ndarray:
         """world_T_tcp (4x4) of one side's gripper tcp frame at q."""

@@ -129,8 +129,9 @@ class SceneChecker:
             allowed: robot geometry object names that may touch the object (intended contacts,
                 e.g. finger_pads(pusher)); the holder's finger pads always may.
             moving: check only the pairs with a geometry object of these sides (the held object
-                belongs to the holder): along a path on which the other side holds still, the
-                pairs without one cannot change from the path's first configuration. None: all.
+                belongs to the holder; OBJECT, "object", names it alone, for an object that moves in
+                the grasp while its holder stays): along a path on which the other side holds still,
+                the pairs without one cannot change from the path's first configuration. None: all.
 
         Returns:
             (name, name) per intersecting pair; the object is "object", the table "table_0".
@@ -185,14 +186,16 @@ class SceneChecker:
         return data
 
     def _geometries_of(self, sides: frozenset[str]) -> set[int]:
-        """Indices of the geometry objects carried by the joints of these sides (the object by the holder's)."""
+        """Indices of the geometry objects carried by the joints of these sides (the object by the
+        holder's), and of the object itself when OBJECT is among them."""
         model = self.arms.model
         joints = {
             model.getJointId(name)
-            for side in sides
+            for side in sides - {OBJECT}
             for name in (*self.arms.arm(side).joints, *self.arms.arm(side).finger_joints)
         }
-        return {k for k, g in enumerate(self.geom_model.geometryObjects) if g.parentJoint in joints}
+        out = {k for k, g in enumerate(self.geom_model.geometryObjects) if g.parentJoint in joints}
+        return out | {k for k, g in enumerate(self.geom_model.geometryObjects) if g.name == OBJECT and OBJECT in sides}
 
 
 def object_octree(points: np.ndarray, resolution: float = RESOLUTION) -> coal.OcTree:
@@ -274,6 +277,12 @@ class HandScreen:
             self.geom_model.geometryObjects[self._object].placement = pin.SE3(
                 np.asarray(world_T_points, float)
             )
+
+    def start_at(self, q: np.ndarray) -> None:
+        """Screen from q on (the next push): what holds still is placed where it is at q. The hand
+        is the one made at construction (its fingers as they were then)."""
+        self.q = np.array(q, float)
+        self.place_still(self.q)
 
     def place_still(self, q: np.ndarray) -> None:
         """Put what holds still (the other arm, the held object on it) where it is at q."""

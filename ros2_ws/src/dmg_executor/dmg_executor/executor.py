@@ -17,9 +17,10 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import pinocchio as pin
 
 from dmg_executor.arms import DualArm
-from dmg_executor.collision import HandScreen, SceneChecker
+from dmg_executor.collision import OBJECT, HandScreen, SceneChecker
 from dmg_executor.exceptions import CollisionError, ExecutorError, PushPlanningError
 from dmg_executor.ik import DualArmIK
 from dmg_executor.push import (
@@ -137,6 +138,7 @@ class Executor:
         phases: list[PhasePlan] = []
         world_T_O0 = world_T_O
         self.checker.set_object(cloud.points, self.holder)  # in O; placed at each grasp below
+        screen = HandScreen(self.checker, self.pusher, q)  # (the pusher's hand: the same all plan long)
         for p in pushes:
             self.checker.set_object_pose(np.linalg.inv(O_T_tcp(p.before)))
             pairs = self.checker.colliding_pairs(q)
@@ -144,24 +146,24 @@ class Executor:
                 raise PushPlanningError(
                     p.index, "approach", f"at the start of the motion {pairs[0][0]} and {pairs[0][1]} collide"
                 )
-            planned = self._plan_push(q, world_T_O, p, cloud)
+            screen.start_at(q)
+            planned = self._plan_push(q, world_T_O, p, cloud, screen)
             phases += planned
             q = planned[-1].path[-1]
             world_T_O = self.arms.tcp_pose(q, self.holder) @ np.linalg.inv(O_T_tcp(p.after))
         return ExecutionPlan(pushes, phases, np.array(q0, float), world_T_O0)
 
     def _plan_push(
-        self, q: np.ndarray, world_T_O: np.ndarray, p: Push, cloud: ObjectCloud
+        self, q: np.ndarray, world_T_O: np.ndarray, p: Push, cloud: ObjectCloud, screen: HandScreen
     ) -> list[PhasePlan]:
         """The phases of one push, trying its contacts, then (rotations) the holder turning or the pusher
         turning the object, then the pusher orientations, in turn: first with a joint-space transit to
         each approach, then, if none worked, with a Cartesian one (slower to solve, seldom needed).
 
-        Cheap checks go first: the pusher's hand alone at every tcp target (HandScreen), and, for the
+        Cheap checks go first: the pusher's hand alone at every tcp target (screen, placed at q), and, for the
         holder turning, whether its turn has an IK path at all (it does not depend on the pusher)."""
         tried: list[PushPlanningError] = []
         modes = [True] if p.type == MotionType.TRANSLATION else [True, False]
-        screen = HandScreen(self.checker, self.pusher, q)
         world_T_H = self.arms.tcp_pose(q, self.holder)
         turn_path = None
         if p.type == MotionType.ROTATION:
@@ -295,9 +297,11 @@ class Executor:
         world_T_O = self.arms.tcp_pose(q_touch, self.holder) @ np.linalg.inv(O_T_tcp(p.before))
         P_T_O = np.linalg.solve(self.arms.tcp_pose(q_touch, self.pusher), world_T_O)
 
+        P_T_O = pin.SE3(P_T_O)
+
         def H_T_O(q: np.ndarray) -> np.ndarray:
-            world_T_P = self.arms.tcp_pose(q, self.pusher)
-            return np.linalg.solve(self.arms.tcp_pose(q, self.holder), world_T_P @ P_T_O)
+            world_T = self.arms.tcp_poses(q)
+            return world_T[self.holder].actInv(world_T[self.pusher] * P_T_O).homogeneous
 
         return H_T_O
 
@@ -319,10 +323,12 @@ class Executor:
             side for side in (self.holder, self.pusher)
             if np.any(path[:, self.arms.arm(side).q_idx] != path[0, self.arms.arm(side).q_idx])
         )  # fmt: skip
+        if object_pose is not None:  # the object moves in the grasp: every pair with it may change
+            moving = moving | {OBJECT}
         for k, qk in enumerate(path):
-            if object_pose is not None:  # the object moves in the grasp: every pair with it may change
+            if object_pose is not None:
                 self.checker.set_object_pose(object_pose(qk))
-            pairs = self.checker.colliding_pairs(qk, allowed, None if k == 0 or object_pose else moving)
+            pairs = self.checker.colliding_pairs(qk, allowed, None if k == 0 else moving)
             if pairs:
                 raise CollisionError(pairs[0], waypoint=k)
 
