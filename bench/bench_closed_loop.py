@@ -9,7 +9,7 @@ slip seed: open loop (every push planned at once, run through) and closed loop (
 after each motion the AprilTag, rendered on the true mesh in the sim's colour image with noise, and
 forward kinematics give the grasp reached; re-plan on the same graph when it is off the plan, a
 corrective plan at the end). The tag is glued where the camera sees the object at the start
-(sim.TagView; 3 cm, or 22 mm where that finds no room); a task with no room for either runs open
+(sim.TagView; 3 cm, or 20 mm where that finds no room); a task with no room for either runs open
 loop only. Success: the object still held and
 the grasp within the target (err_p <= 0.3 cm and err_o <= 3 %, from the sim's truth). The last line
 is one JSON object with --json.
@@ -62,8 +62,8 @@ def run_task(ex, pt, q0, slip_seed, args) -> dict:
     try:
         view = TagView(sim, blur=args.blur)
     except TagError:
-        try:  # a smaller tag where a 3 cm one finds no room (the hammer's head: the demo's 22 mm)
-            view = TagView(sim, size=0.022, blur=args.blur)
+        try:  # a smaller tag where a 3 cm one finds no room (the hammer's head: the demo's 20 mm)
+            view = TagView(sim, size=0.020, blur=args.blur)
         except TagError as e:
             return {**row, "status": "no tag", "why": str(e)[:80]}
     rng = np.random.default_rng(slip_seed)

@@ -116,3 +116,20 @@ def test_during_a_push_the_object_rides_on_the_pad(setup):
     assert np.allclose(start, np.linalg.inv(O_T_tcp(GI)), atol=1e-9)
     want = np.linalg.inv(O_T_tcp(plan.pushes[0].after))
     assert np.linalg.norm(end[:3, 3] - want[:3, 3]) < 1.5e-3, (end[:3, 3], want[:3, 3])
+
+
+def test_a_push_that_no_try_plans_is_summed_up_in_a_few_reasons():
+    """Hundreds of failed tries (a rotation's contacts x pusher orientations) come back as the
+    commonest reasons with their counts, the furthest phase first, not one clause per try.
+    Catches the summary listing every try, miscounting, or ranking an earlier phase first."""
+    from dmg_executor.executor import _summary
+
+    tried = [PushPlanningError(0, "approach", f"the hand at target {k}: collision between a and b") for k in range(300)]
+    tried += [PushPlanningError(0, "approach", f"no IK solution: the left tcp stays {k}.5 mm away") for k in range(50)]
+    tried += [PushPlanningError(0, "push", f"collision between c and object at waypoint {k}") for k in range(7)]
+    tried += [PushPlanningError(0, "contact", "the hand at target 3: collision between d and e")]
+    text = _summary(tried)
+    assert text.startswith("7 x push: collision between c and object at waypoint 0")
+    assert "1 x contact:" in text and "300 x approach: the hand at target 0" in text
+    assert text.endswith("50 more (1 other reasons)")
+    assert len(text) < 400

@@ -12,6 +12,7 @@ simulator, or a real YuMi behind ros2_control through executor_node) and reports
 from __future__ import annotations
 
 import itertools
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -196,9 +197,8 @@ class Executor:
         if not tried:
             raise PushPlanningError(p.index, "approach", "no pusher orientation to try")
         best = max(tried, key=lambda e: PHASE_ORDER.index(e.phase))  # the one that got furthest
-        reasons = "; ".join(f"{e.phase}: {e.reason}" for e in tried)
         raise PushPlanningError(
-            p.index, best.phase, f"{len(tried)} contacts and pusher orientations tried: {reasons}"
+            p.index, best.phase, f"{len(tried)} contacts and pusher orientations tried: {_summary(tried)}"
         )
 
     def _screen(
@@ -373,6 +373,21 @@ class Executor:
                 return done
             done.append(ph)
         return done
+
+
+def _summary(tried: list[PushPlanningError], most: int = 3) -> str:
+    """The commonest reasons among the failed tries, with their counts (numbers such as waypoint
+    indices and residuals left out when grouping), the furthest phase's first: a few lines, not one
+    per try (a rotation can try hundreds)."""
+    groups: dict[str, list[PushPlanningError]] = {}
+    for e in tried:
+        key = f"{e.phase}: " + re.sub(r"\d+(\.\d+)?", "#", e.reason)
+        groups.setdefault(key, []).append(e)
+    ranked = sorted(groups.values(), key=lambda g: (-PHASE_ORDER.index(g[0].phase), -len(g)))
+    parts = [f"{len(g)} x {g[0].phase}: {g[0].reason}" for g in ranked[:most]]
+    if len(ranked) > most:
+        parts.append(f"{sum(len(g) for g in ranked[most:])} more ({len(ranked) - most} other reasons)")
+    return "; ".join(parts)
 
 
 def _densified(path: np.ndarray, step: float) -> np.ndarray:
