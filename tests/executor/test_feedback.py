@@ -10,7 +10,7 @@ from tag_scene import H_T_MESH
 from dmg_executor.arms import DualArm
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import Executor
-from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, run_closed_loop
+from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, onto_cloud, run_closed_loop
 from dmg_executor.sim import HOLD_ARMS, PushSim, TagView
 from dmg_executor.world import SlipModel
 from dmg_perception.shapes import make_box
@@ -105,3 +105,21 @@ def test_measuring_before_anchoring_and_bad_settings_are_refused(setup):
         eye.measure(np.zeros((4, 4, 3), np.uint8), setup[3])
     with pytest.raises(ExecutorError, match="positive"):
         LoopSettings(goal_tol_m=0.0)
+
+
+def test_a_measured_grasp_is_slid_onto_the_planners_cloud(setup):
+    """A grasp measured on the true surface, 3 mm outside the cloud's faces (or 3 mm inside them),
+    as a completed shape a few mm off the truth gives it: its fingertips come onto the cloud along
+    the grasp line, Q unchanged, and the planner then takes it (off the cloud it refuses it).
+    Catches a slide along the wrong axis, a changed Q, or the measured grasp sent as it is."""
+    ex, shape, cloud, q0, dmg, motions = setup
+    for off in (0.003, -0.003):
+        G = Grasp([0.01, -0.015 - off, 0.002], [0.01, 0.015 + off, 0.002], [1, 0, 0, 0])
+        S = onto_cloud(G, cloud)
+        assert np.allclose(S.q_wxyz, G.q_wxyz)
+        assert np.allclose(S.g1[[0, 2]], G.g1[[0, 2]]) and np.allclose(S.g2[[0, 2]], G.g2[[0, 2]])
+        assert abs(S.g1[1] + 0.015) < 0.0006 and abs(S.g2[1] - 0.015) < 0.0006, (S.g1, S.g2)
+    far = Grasp([0.01, -0.022, 0.002], [0.01, 0.022, 0.002], [1, 0, 0, 0])  # 7 mm off: refused as it is
+    with pytest.raises(PlannerError):
+        replanner(dmg)(far, GD)
+    assert replanner(dmg)(onto_cloud(far, cloud), GD)

@@ -11,7 +11,9 @@ corrected from there (issue 13).
   by more than a tolerance (measured with the pusher back where it waited at the start, out of the
   camera's view), the planner is asked again from the measured grasp to the desired one
   (`replan`: through the planner service the stored graph is reused, no cloud sent) and the loop
-  goes on with the new motions. At the end, while the measured grasp is off the desired one by more
+  goes on with the new motions. The planner plans on its cloud, which a completed shape puts a few
+  mm off the true surface: the measured grasp's fingertips are first slid along the grasp line onto
+  the cloud (`onto_cloud`), as the planner's own grasps lie on it, and the new plan starts there. At the end, while the measured grasp is off the desired one by more
   than the goal tolerance, a last corrective plan is asked for and executed (at most
   `max_corrections` times). Without a tag in view a motion counts as planned (open loop) and says so.
 """
@@ -50,6 +52,24 @@ class LoopSettings:
                 raise ExecutorError(f"{name} must be positive, got {getattr(self, name)}")
         if self.max_replans < 0 or self.max_corrections < 0:
             raise ExecutorError("max_replans and max_corrections must be 0 or more")
+
+
+SNAP_REACH = 0.010  # [m] how far along the grasp line onto_cloud looks for the cloud's surface
+SNAP_STEP = 0.0005  # [m] its sampling step
+
+
+def onto_cloud(G: Grasp, cloud: ObjectCloud, reach: float = SNAP_REACH) -> Grasp:
+    """G with each fingertip slid along the grasp line (within +-reach) to where the line passes
+    closest to the cloud: the same line and Q, the contacts on the cloud's surface (a measured grasp
+    on a cloud that is a few mm off the true surface, e.g. a completed shape)."""
+    u = G.line
+    s = np.arange(-reach, reach + SNAP_STEP / 2, SNAP_STEP)
+    moved = []
+    for g in (G.g1, G.g2):
+        d, _ = cloud.nearest(g + s[:, None] * u)
+        best = np.flatnonzero(d <= d.min() + 1e-9)
+        moved.append(g + s[best[np.argmin(np.abs(s[best]))]] * u)  # the nearest such place to g
+    return Grasp(moved[0], moved[1], G.q_wxyz)
 
 
 def grasp_errors(G: Grasp, ref: Grasp) -> tuple[float, float]:
@@ -170,6 +190,7 @@ def run_closed_loop(
     q_rest = robot.joint_positions()  # where the pusher waits between motions
     G, measured, remaining, stage = Gi, False, list(motions), "plan"
     done, replans, corrections, reports, message = 0, 0, 0, [], ""
+    replan_failures: list[str] = []
     while True:
         if not remaining:
             e_p, e_o = grasp_errors(G, Gd)
@@ -177,12 +198,14 @@ def run_closed_loop(
             if close or not measured or corrections >= s.max_corrections:
                 break
             try:
-                remaining, stage = list(replan(G, Gd)), "correction"
+                snapped = onto_cloud(G, cloud)
+                remaining, stage = list(replan(snapped, Gd)), "correction"
             except (PlannerError, ExecutorError) as e:
                 message = f"no corrective plan from the measured grasp: {e}"
                 break
             if not remaining:
                 break
+            G = snapped
             corrections += 1
         try:  # every remaining push, from the grasp known now, before anything moves
             ep = ex.plan(robot.joint_positions(), remaining, G, cloud)
@@ -223,15 +246,19 @@ def run_closed_loop(
         off = dev[0] > s.replan_tol_m or dev[1] > s.replan_tol_pct
         if remaining and measured and off and replans < s.max_replans:
             try:
-                remaining, stage = list(replan(G, Gd)), "replan"
+                snapped = onto_cloud(G, cloud)
+                remaining, stage = list(replan(snapped, Gd)), "replan"
+                G = snapped
                 replans += 1
-            except (PlannerError, ExecutorError):
-                pass  # go on with the old plan from the measured grasp
+            except (PlannerError, ExecutorError) as e:  # go on with the old plan from the measured grasp
+                replan_failures.append(str(e))
     e_p, e_o = grasp_errors(G, Gd)
     how = "measured by the tag" if measured else "as planned (no tag in view)"
     summary = (
         f"{done} motions ({replans} replans, {corrections} corrections); grasp {how}: "
         f"err_p {100 * e_p:.2f} cm, err_o {e_o:.2f} %"
     )
+    if replan_failures:
+        summary += f"; {len(replan_failures)} replans failed (last: {replan_failures[-1][:200]})"
     message = f"{summary}. {message}".strip()
     return LoopResult(G, measured, done, replans, corrections, False, message, reports, len(remaining))
