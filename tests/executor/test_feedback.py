@@ -123,3 +123,35 @@ def test_a_measured_grasp_is_slid_onto_the_planners_cloud(setup):
     with pytest.raises(PlannerError):
         replanner(dmg)(far, GD)
     assert replanner(dmg)(onto_cloud(far, cloud), GD)
+
+
+def test_a_measurement_far_off_the_plan_is_looked_at_again_and_otherwise_not_believed(setup):
+    """A tag pose flipped by IPPE's ambiguity moves the measured grasp by centimetres. The first
+    measurement after each motion is 5 cm off, the next one the truth: the loop uses the second and
+    counts the first as not believed. When every look is that far off, the motion counts as planned.
+    Catches a loop that believes any measurement (it would replan from 5 cm away) or never looks again."""
+    ex, shape, cloud, q0, dmg, motions = setup
+    sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
+    looks = []
+
+    def flipping():
+        looks.append(1)
+        G = sim.grasp()
+        if len(looks) % 2:  # every other look is an outlier
+            return Grasp(G.g1 + [0.05, 0, 0], G.g2 + [0.05, 0, 0], G.q_wxyz)
+        return G
+
+    loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, flipping, replanner(dmg))
+    assert loop.measured and loop.replans == 0 and "not believed" in loop.message, loop.message
+    assert len(looks) == 2 * loop.motions_done
+    assert grasp_errors(loop.reached, GD)[0] < 0.002
+
+    sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
+
+    def always_off():
+        G = sim.grasp()
+        return Grasp(G.g1 + [0.05, 0, 0], G.g2 + [0.05, 0, 0], G.q_wxyz)
+
+    loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, always_off, replanner(dmg), LoopSettings(sense_tries=2))
+    assert not loop.measured and loop.replans == 0 and loop.corrections == 0, loop.message
+    assert grasp_errors(loop.reached, GD)[0] < 1e-6  # the planned grasp

@@ -17,7 +17,9 @@ every motion, measures the grasp reached (feedback.TagGrasp); a motion that ends
 grasp is followed by a new plan from the measured grasp through the planner service (`plan_service`:
 the stored graph is reused, no cloud sent), and a last corrective plan runs while the end is off the
 desired grasp (feedback.LoopSettings: `replan_tol_m`, `replan_tol_pct`, `goal_tol_m`,
-`goal_tol_pct`, `max_replans`, `max_corrections`). Each detection is published on `~/tag_pose`
+`goal_tol_pct`, `max_replans`, `max_corrections`; a measurement more than `outlier_m` off the
+planned grasp is looked at again in a new image, `sense_tries` times in all, and not believed if
+none comes closer). Each detection is published on `~/tag_pose`
 (PoseStamped in the camera's frame, as apriltag_ros gives the tag pose). Without a tag in view the
 motions count as planned (open loop), and the result says so.
 
@@ -76,6 +78,7 @@ class ExecutorNode(Node):
             "replan_tol_m": LoopSettings.replan_tol_m, "replan_tol_pct": LoopSettings.replan_tol_pct,
             "goal_tol_m": LoopSettings.goal_tol_m, "goal_tol_pct": LoopSettings.goal_tol_pct,
             "max_replans": LoopSettings.max_replans, "max_corrections": LoopSettings.max_corrections,
+            "outlier_m": LoopSettings.outlier_m, "sense_tries": LoopSettings.sense_tries,
         }.items():  # fmt: skip
             self.declare_parameter(k, v)
         self.p = lambda k: self.get_parameter(k).value  # noqa: E731
@@ -204,6 +207,7 @@ class ExecutorNode(Node):
 
         settings = LoopSettings(**{k: self.p(k) for k in (
             "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
+            "outlier_m", "sense_tries",
         )})  # fmt: skip
         loop = run_closed_loop(
             self.core, _RosRobot(self), motions, Gi, Gd, cloud, sense,

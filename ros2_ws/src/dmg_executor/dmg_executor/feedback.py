@@ -45,6 +45,8 @@ class LoopSettings:
     goal_tol_pct: float = 1.5  # ... or this far in orientation
     max_replans: int = 3
     max_corrections: int = 2
+    outlier_m: float = 0.02  # a measurement this far (err_p) off the motion's planned grasp is not believed ...
+    sense_tries: int = 3  # ... and the tag is looked at again, at most this many times in all
 
     def __post_init__(self):
         for name in ("replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct"):
@@ -52,6 +54,8 @@ class LoopSettings:
                 raise ExecutorError(f"{name} must be positive, got {getattr(self, name)}")
         if self.max_replans < 0 or self.max_corrections < 0:
             raise ExecutorError("max_replans and max_corrections must be 0 or more")
+        if not self.outlier_m > 0 or self.sense_tries < 1:
+            raise ExecutorError("outlier_m must be positive and sense_tries at least 1")
 
 
 SNAP_REACH = 0.010  # [m] how far along the grasp line onto_cloud looks for the cloud's surface
@@ -70,6 +74,24 @@ def onto_cloud(G: Grasp, cloud: ObjectCloud, reach: float = SNAP_REACH) -> Grasp
         best = np.flatnonzero(d <= d.min() + 1e-9)
         moved.append(g + s[best[np.argmin(np.abs(s[best]))]] * u)  # the nearest such place to g
     return Grasp(moved[0], moved[1], G.q_wxyz)
+
+
+def _measure(sense: Callable[[], Grasp], planned: Grasp, s: LoopSettings) -> tuple[Grasp, bool, int]:
+    """(grasp, measured, measurements rejected): the first measurement within s.outlier_m of the
+    planned grasp, looking again (a new image) after one that is not seen or is further off, at most
+    s.sense_tries times; the planned grasp (not measured) when none is. A 20 mm tag seen from 1.2 m
+    sometimes comes out tilted by tens of degrees (IPPE's two-fold ambiguity of a small square), which
+    15 cm from the grasp moves the measured grasp by centimetres; a push does not."""
+    rejected = 0
+    for _ in range(s.sense_tries):
+        try:
+            G = sense()
+        except TagNotVisible:
+            continue
+        if grasp_errors(G, planned)[0] <= s.outlier_m:
+            return G, True, rejected
+        rejected += 1
+    return planned, False, rejected
 
 
 def grasp_errors(G: Grasp, ref: Grasp) -> tuple[float, float]:
@@ -191,6 +213,7 @@ def run_closed_loop(
     G, measured, remaining, stage = Gi, False, list(motions), "plan"
     done, replans, corrections, reports, message = 0, 0, 0, [], ""
     replan_failures: list[str] = []
+    outliers = 0
     while True:
         if not remaining:
             e_p, e_o = grasp_errors(G, Gd)
@@ -232,10 +255,8 @@ def run_closed_loop(
         m, planned = remaining.pop(0), ep.pushes[0].after
         done += 1
         ex.park(robot, q_rest, planned)  # the pusher out of the camera's view of the tag
-        try:
-            G, measured = sense(), True
-        except TagNotVisible:
-            G, measured = planned, False
+        G, measured, rejected = _measure(sense, planned, s)
+        outliers += rejected
         dev = grasp_errors(G, planned)
         report = MotionReport(
             index, m.type, stage, planned, G if measured else None, *dev, *grasp_errors(G, Gd)
@@ -260,5 +281,7 @@ def run_closed_loop(
     )
     if replan_failures:
         summary += f"; {len(replan_failures)} replans failed (last: {replan_failures[-1][:200]})"
+    if outliers:
+        summary += f"; {outliers} tag measurements more than {100 * s.outlier_m:.1f} cm off the plan not believed"
     message = f"{summary}. {message}".strip()
     return LoopResult(G, measured, done, replans, corrections, False, message, reports, len(remaining))
