@@ -200,3 +200,34 @@ def test_table_one_box_tasks_never_take_more_motions_and_never_turn_twice_in_a_r
         assert rr.valid, rr.problems
         assert rr.err_p_cm < 1e-6 and rr.err_o_percent < 1e-3
     assert fewer >= 3
+
+
+def _described(motions):
+    return [(m.type, np.round(np.r_[m.finger1 if m.type == "translation" else m.angle], 9).tolist()) for m in motions]
+
+
+def test_a_replan_reusing_the_graphs_memo_gives_the_plan_a_fresh_one_gives():
+    """The shortcut search keeps what a straight push's geometry and its free angles come to in the
+    graph's memo, shared with working copies (a replan on a stored graph reuses it). A replan then
+    gives the same M as one with an empty memo, also with a request's override that changes what a
+    shortcut may do (tnp 0.3 and 0.97: looser and stricter pushes, (3); each changes M on two of these
+    tasks). Catches a memo key without a parameter it
+    depends on (the override would get the default's shortcuts) or results that differ from fresh ones."""
+    from dmg_planner.planner import working_copy
+
+    gripper = GripperModel.from_config()
+    P, N = ycb_shape("gelatin_box").sample_surface(20000, rng=1)
+    checked = 0
+    for T in make_tasks(P, N, 5, 0, gripper):
+        dmg = new_dmg(T.cloud(), DMGParams(), gripper)
+        if not plan(dmg, T.Gi, T.Gd, "shortest").success:
+            continue
+        for params in (dmg.params, dmg.params.replace(tnp=0.3), dmg.params.replace(tnp=0.97)):
+            warm = working_copy(dmg)
+            warm.params = params
+            fresh = working_copy(dmg)
+            fresh.params, fresh._memo = params, {}
+            a, b = plan(warm, T.Gi, T.Gd, "shortest"), plan(fresh, T.Gi, T.Gd, "shortest")
+            assert a.success == b.success and _described(a.motions) == _described(b.motions)
+            checked += 1
+    assert checked >= 9

@@ -633,8 +633,13 @@ class OnlineDMG:
         from the plane). Beyond the paper: Sigma_C's y axis is otherwise arbitrary.
         """
         key = ("patch", p.tobytes(), a.tobytes(), self.params.le, self.params.zeta)
+        return self.memoized(key, lambda: self._patch_axis(p, a))
+
+    def memoized(self, key: tuple, compute):
+        """compute(), once per key: for what depends on the cloud, the gripper and the key alone (kept
+        across requests and shared with working copies, as the free angles and the face patches)."""
         if key not in self._memo:
-            self._memo[key] = self._patch_axis(p, a)
+            self._memo[key] = compute()
         return self._memo[key]
 
     def _patch_axis(self, p: np.ndarray, a: np.ndarray) -> np.ndarray | None:

@@ -54,11 +54,13 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
     return q if q[0] >= 0 else -q
 
 
-def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation by `angle` (rad, right-hand rule) about the unit `axis` (Rodrigues)."""
+def axis_angle_matrix(axis: np.ndarray, angle) -> np.ndarray:
+    """Rotation by `angle` (rad, right-hand rule) about the unit `axis` (Rodrigues); an array of
+    angles gives one matrix per angle, shape (*angle.shape, 3, 3)."""
     a = np.asarray(axis, float) / np.linalg.norm(axis)
     K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    angle = np.asarray(angle, float)[..., None, None]
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * (K @ K)
 
 
 def unit(v: np.ndarray) -> np.ndarray:

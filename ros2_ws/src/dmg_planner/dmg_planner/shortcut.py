@@ -61,7 +61,7 @@ class _Angles:
         phi_d = angle_about(self.u, Gi.R[:, 2], Gd.R[:, 2])
         self.phi = np.r_[np.arange(n_theta) * self.step, phi_d]
         self.bins = np.r_[np.arange(n_theta), int(np.round(phi_d / self.step)) % n_theta]
-        Rs = np.array([self.R(p) for p in self.phi])
+        Rs = axis_angle_matrix(self.u, self.phi) @ self.R0
         self.x, self.z = Rs[:, :, 0], Rs[:, :, 2]
         on_grid = abs((phi_d - self.bins[-1] * self.step + np.pi) % (2 * np.pi) - np.pi) < 1e-9
         self.desired = int(self.bins[-1]) if on_grid else n_theta  # the state of phi_d
@@ -151,10 +151,15 @@ class _Search:
         while cut[0] & need and cut[3] < len(cut[1]):  # Theta along the way, a few grasps at a time
             C1, width = cut[1][cut[3] : cut[3] + CHUNK], cut[2][cut[3] : cut[3] + CHUNK]
             m = len(C1)
-            free = dmg.gripper.free_angles_many(
-                dmg.cloud.collision_points, C1, np.tile(A.u, (m, 1)), np.tile(self.r, (m, 1)), width, A.n
-            )
-            cut[0] &= A.of_bins(np.all(free, axis=0), self.offset)
+
+            def along(C1=C1, width=width, m=m) -> np.ndarray:  # the angles free at all these grasps
+                free = dmg.gripper.free_angles_many(
+                    dmg.cloud.collision_points, C1, np.tile(A.u, (m, 1)), np.tile(self.r, (m, 1)), width, A.n
+                )
+                return np.all(free, axis=0)
+
+            key = ("along", C1.tobytes(), A.u.tobytes(), width.tobytes(), A.n)  # (r follows from u)
+            cut[0] &= A.of_bins(dmg.memoized(key, along), self.offset)
             cut[3] += m
         return cut[0] & need
 
@@ -170,16 +175,33 @@ class _Search:
         t = W[j][0] - W[i][0]  # both fingers move by t (Q fixed)
         if np.linalg.norm(t) < 1e-9:
             return None
-        swept = _swept(dmg, self.path, W, self.A, i, j, min(self.f_W[i : j + 1]))
+        f_min = min(self.f_W[i : j + 1])
+        p = dmg.params
+        key = (  # what the straight push's geometry depends on (shortcuts between graph nodes recur in replans)
+            "straight", W[i][0].tobytes(), W[i][1].tobytes(), W[j][0].tobytes(), W[j][1].tobytes(),
+            self.A.u.tobytes(), self.path.principal, f_min, p.le, p.zeta, p.f_relax, p.f_certain, p.xi,
+            p.xi_uncertain, p.tnp,
+        )  # fmt: skip
+        found = dmg.memoized(key, lambda: self._straight(i, j, t, f_min))
+        if found is None:
+            return None
+        pp, C1, width = found
+        if dmg.cloud.f[pp] < min(dmg.cloud.f[self.pp[(k, k + 1)]] for k in range(i, j)):
+            return None  # it would press where the path's pushes are surer of the object
+        self.pp[(i, j)] = pp
+        return [self.M[i] & self.M[j] & self._reach(i, pp), C1, width, 0]
+
+    def _straight(self, i: int, j: int, t: np.ndarray, f_min: float) -> tuple | None:
+        """(push point, swept contacts, openings) of the straight push W_i -> W_j by t, or None when its
+        swept contacts leave the object or its opening the gripper's range, or its push point fails (3)."""
+        dmg, W = self.dmg, self.W
+        swept = _swept(dmg, self.path, W, self.A, i, j, f_min)
         if swept is None:
             return None
         pp = int(dmg.cloud.push_point(W[i][0][None], W[i][1][None], t[None])[0])
         if pp < 0 or not motion_cone_ok(dmg.cloud, dmg.params, np.array([pp]), t[None])[0]:
             return None
-        if dmg.cloud.f[pp] < min(dmg.cloud.f[self.pp[(k, k + 1)]] for k in range(i, j)):
-            return None  # it would press where the path's pushes are surer of the object
-        self.pp[(i, j)] = pp
-        return [self.M[i] & self.M[j] & self._reach(i, pp), *swept, 0]
+        return pp, *swept
 
 
 def _bins(a: np.ndarray, r: np.ndarray, Z: np.ndarray, step: float, n: int) -> np.ndarray:
