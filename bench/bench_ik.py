@@ -196,8 +196,14 @@ def main() -> None:
         print(name, {k: round(v, 3) if isinstance(v, float) else v for k, v in figures.items()})
     print(
         json.dumps(
-            {"targets": targets, "lines": lines, "pushes": pushes, "checks": checks, "seed": args.seed,
-             "backend": args.backend}
+            {
+                "targets": targets,
+                "lines": lines,
+                "pushes": pushes,
+                "checks": checks,
+                "seed": args.seed,
+                "backend": args.backend,
+            }
         )
     )
 

@@ -124,9 +124,17 @@ def test_a_push_that_no_try_plans_is_summed_up_in_a_few_reasons():
     Catches the summary listing every try, miscounting, or ranking an earlier phase first."""
     from dmg_executor.executor import _summary
 
-    tried = [PushPlanningError(0, "approach", f"the hand at target {k}: collision between a and b") for k in range(300)]
-    tried += [PushPlanningError(0, "approach", f"no IK solution: the left tcp stays {k}.5 mm away") for k in range(50)]
-    tried += [PushPlanningError(0, "push", f"collision between c and object at waypoint {k}") for k in range(7)]
+    tried = [
+        PushPlanningError(0, "approach", f"the hand at target {k}: collision between a and b")
+        for k in range(300)
+    ]
+    tried += [
+        PushPlanningError(0, "approach", f"no IK solution: the left tcp stays {k}.5 mm away")
+        for k in range(50)
+    ]
+    tried += [
+        PushPlanningError(0, "push", f"collision between c and object at waypoint {k}") for k in range(7)
+    ]
     tried += [PushPlanningError(0, "contact", "the hand at target 3: collision between d and e")]
     text = _summary(tried)
     assert text.startswith("7 x push: collision between c and object at waypoint 0")

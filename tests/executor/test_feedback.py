@@ -152,6 +152,8 @@ def test_a_measurement_far_off_the_plan_is_looked_at_again_and_otherwise_not_bel
         G = sim.grasp()
         return Grasp(G.g1 + [0.05, 0, 0], G.g2 + [0.05, 0, 0], G.q_wxyz)
 
-    loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, always_off, replanner(dmg), LoopSettings(sense_tries=2))
+    loop = run_closed_loop(
+        ex, sim, motions, GI, GD, cloud, always_off, replanner(dmg), LoopSettings(sense_tries=2)
+    )
     assert not loop.measured and loop.replans == 0 and loop.corrections == 0, loop.message
     assert grasp_errors(loop.reached, GD)[0] < 1e-6  # the planned grasp

@@ -181,7 +181,9 @@ def _pink_step(ik, problem, q, targets, seed):
     problem.posture.set_target(ik._posture(seed)[problem.q_idx])
     configuration = pink.Configuration(problem.model, problem.data, q)
     tasks = [*problem.tasks.values(), problem.posture]
-    return ik.dt * pink.solve_ik(configuration, tasks, ik.dt, solver="daqp", limits=problem.limits, damping=1e-8)
+    return ik.dt * pink.solve_ik(
+        configuration, tasks, ik.dt, solver="daqp", limits=problem.limits, damping=1e-8
+    )
 
 
 @pytest.mark.parametrize("sides", [("right",), ("left",), ("right", "left")])
@@ -218,7 +220,9 @@ def test_both_backends_give_the_same_solutions(arms, q_ready):
     qp, reference = DualArmIK(arms), DualArmIK(arms, backend="pink")
     for sides in [("right",), ("left",), ("right", "left")]:
         for targets in random_targets(arms, q_ready, sides, n=4, seed=3):
-            np.testing.assert_allclose(qp.solve(q_ready, targets), reference.solve(q_ready, targets), atol=1e-7)
+            np.testing.assert_allclose(
+                qp.solve(q_ready, targets), reference.solve(q_ready, targets), atol=1e-7
+            )
 
 
 def test_an_unknown_backend_is_refused(arms):

@@ -203,7 +203,10 @@ def test_table_one_box_tasks_never_take_more_motions_and_never_turn_twice_in_a_r
 
 
 def _described(motions):
-    return [(m.type, np.round(np.r_[m.finger1 if m.type == "translation" else m.angle], 9).tolist()) for m in motions]
+    return [
+        (m.type, np.round(np.r_[m.finger1 if m.type == "translation" else m.angle], 9).tolist())
+        for m in motions
+    ]
 
 
 def test_a_replan_reusing_the_graphs_memo_gives_the_plan_a_fresh_one_gives():

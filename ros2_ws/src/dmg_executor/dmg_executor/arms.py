@@ -215,7 +215,9 @@ class DualArm:
             self._pairs = (
                 yd.self_collision_pairs(self.model, self.collision_model)
                 if self.robot.is_yumi
-                else generic_collision_pairs(self.model, self.collision_model, self.robot.urdf, self.robot.srdf)
+                else generic_collision_pairs(
+                    self.model, self.collision_model, self.robot.urdf, self.robot.srdf
+                )
             )
         return list(self._pairs)
 

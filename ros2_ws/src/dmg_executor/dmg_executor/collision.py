@@ -195,7 +195,9 @@ class SceneChecker:
             for name in (*self.arms.arm(side).joints, *self.arms.arm(side).finger_joints)
         }
         out = {k for k, g in enumerate(self.geom_model.geometryObjects) if g.parentJoint in joints}
-        return out | {k for k, g in enumerate(self.geom_model.geometryObjects) if g.name == OBJECT and OBJECT in sides}
+        return out | {
+            k for k, g in enumerate(self.geom_model.geometryObjects) if g.name == OBJECT and OBJECT in sides
+        }
 
 
 def object_octree(points: np.ndarray, resolution: float = RESOLUTION) -> coal.OcTree:

@@ -45,7 +45,9 @@ class LoopSettings:
     goal_tol_pct: float = 1.5  # ... or this far in orientation
     max_replans: int = 3
     max_corrections: int = 2
-    outlier_m: float = 0.02  # a measurement this far (err_p) off the motion's planned grasp is not believed ...
+    outlier_m: float = (
+        0.02  # a measurement this far (err_p) off the motion's planned grasp is not believed ...
+    )
     sense_tries: int = 3  # ... and the tag is looked at again, at most this many times in all
 
     def __post_init__(self):
@@ -282,6 +284,8 @@ def run_closed_loop(
     if replan_failures:
         summary += f"; {len(replan_failures)} replans failed (last: {replan_failures[-1][:200]})"
     if outliers:
-        summary += f"; {outliers} tag measurements more than {100 * s.outlier_m:.1f} cm off the plan not believed"
+        summary += (
+            f"; {outliers} tag measurements more than {100 * s.outlier_m:.1f} cm off the plan not believed"
+        )
     message = f"{summary}. {message}".strip()
     return LoopResult(G, measured, done, replans, corrections, False, message, reports, len(remaining))

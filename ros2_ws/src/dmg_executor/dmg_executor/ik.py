@@ -20,10 +20,9 @@ that both give the same step and the same solutions; bench/bench_ik.py --backend
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
 from ctypes import c_int
+from dataclasses import dataclass
 
 import daqp
 import numpy as np
