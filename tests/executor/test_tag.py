@@ -161,3 +161,12 @@ def test_bad_input_is_refused_with_a_reason():
     with pytest.raises(TagError, match="tag id"):
         Tag(587, 0.03)  # 36h11 has 587 tags, 0..586
     assert detect_tags(image, Pinhole()) == []
+
+
+def test_no_image_says_what_is_missing_not_that_the_tag_is_hidden():
+    """executor_node's loop without a colour image (or camera_info) raises TagNotVisible (it runs
+    open loop) whose message names what is missing, not a tag turned away. Catches the message
+    claiming the tag was looked for."""
+    e = TagNotVisible(0, "36h11", no_image="no colour image received on /kinect/rgb/image_raw")
+    assert str(e) == "tag 36h11:0 not looked for: no colour image received on /kinect/rgb/image_raw"
+    assert "not visible in the image" not in str(e) and e.seen == ()

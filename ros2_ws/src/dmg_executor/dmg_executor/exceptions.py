@@ -100,10 +100,17 @@ class TagNotVisible(ExecutorError):  # noqa: N818 (the name DESIGN.md gives it: 
         tag_id: the tag looked for.
         family: its family ("36h11").
         seen: ids of the tags of that family that were detected instead (empty if none).
+
+    With `no_image` (what is missing, e.g. no colour image received) the tag was not looked for.
     """
 
-    def __init__(self, tag_id: int, family: str = "36h11", seen: tuple[int, ...] = ()) -> None:
+    def __init__(
+        self, tag_id: int, family: str = "36h11", seen: tuple[int, ...] = (), no_image: str | None = None
+    ) -> None:
         self.tag_id, self.family, self.seen = int(tag_id), str(family), tuple(int(i) for i in seen)
+        if no_image is not None:  # not looked for at all: say what is missing instead
+            super().__init__(f"tag {family}:{self.tag_id} not looked for: {no_image}")
+            return
         others = (
             f"; saw only {', '.join(map(str, self.seen))}" if self.seen else "; no tag of that family seen"
         )

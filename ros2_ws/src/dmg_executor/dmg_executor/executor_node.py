@@ -248,14 +248,21 @@ class ExecutorNode(Node):
 
     def _fresh_image(self, after: float) -> tuple[np.ndarray, str, np.ndarray]:
         """(rgb image, its frame, q) of the first colour image received after `after` [monotonic s]."""
-        deadline = time.monotonic() + float(self.p("image_wait_s"))
+        wait = float(self.p("image_wait_s"))
+        deadline = time.monotonic() + wait
         while time.monotonic() < deadline:
             with self._q_lock:
                 got = self._image
             if got is not None and got[0] > after and self._camera is not None:
                 return got[1], got[2], self.q()
             time.sleep(0.02)
-        raise TagNotVisible(int(self.p("tag_id")), str(self.p("tag_family")), ())
+        if got is None:
+            missing = f"no colour image received on {self.p('rgb_topic')}"
+        elif self._camera is None:
+            missing = f"no camera_info received on {self.p('rgb_info_topic')}"
+        else:
+            missing = f"no new colour image on {self.p('rgb_topic')} within image_wait_s = {wait:g} s"
+        raise TagNotVisible(int(self.p("tag_id")), str(self.p("tag_family")), no_image=missing)
 
     def _measure(self, eye: TagGrasp) -> Grasp:
         """The grasp measured in the first image taken after the arms came to rest."""
