@@ -23,7 +23,7 @@ from dmg_planner.grasp import Grasp
 from dmg_planner.gripper import GripperModel, theta_runs
 from dmg_planner.params import DMGParams
 from dmg_planner.planner import PlanResult
-from dmg_planner.search import Path, to_motions
+from dmg_planner.search import Path, cheapest_path, to_motions
 
 
 @dataclass
@@ -132,9 +132,8 @@ class OfflineDMG(OnlineDMG):
         return None
 
     def plan_offline(self, Gi: Grasp, Gd: Grasp, t0: float | None = None) -> PlanResult:
-        """Dijkstra with Euclidean costs; push feasibility (3) checked lazily on each edge tried."""
-        import heapq
-
+        """Dijkstra with Euclidean costs (search.cheapest_path, as the online DMG's); push feasibility
+        (3) checked lazily on each edge tried."""
         t0 = time.perf_counter() if t0 is None else t0
         best = None
         for principal in (1, 2):
@@ -146,35 +145,21 @@ class OfflineDMG(OnlineDMG):
             if self.comp_of(s) != self.comp_of(g) or ss is None:
                 continue
             sec_root = self.comp_of(ss)
-            dist, prev, heap = {s: 0.0}, {}, [(0.0, s)]
-            while heap:
-                d, u = heapq.heappop(heap)
-                if u == g:
-                    break
-                if d > dist[u]:
-                    continue
+
+            def steps(u: int, sec_root: int = sec_root):
                 self._check_pushes(u, self.nbrs[u])
                 for v in self.nbrs[u]:
                     sv = self.secondary_node(v)
                     if sv is None or self.comp_of(sv) != sec_root or (u, v) not in self.edges:
                         continue
-                    w = d + float(np.linalg.norm(self.nodes[v].p - self.nodes[u].p))
-                    if w < dist.get(v, np.inf):
-                        dist[v], prev[v] = w, u
-                        heapq.heappush(heap, (w, v))
-            if g in dist and (best is None or dist[g] < best.cost):
-                nodes = [g]
-                while nodes[-1] != s:
-                    nodes.append(prev[nodes[-1]])
-                nodes.reverse()
+                    yield v, float(np.linalg.norm(self.nodes[v].p - self.nodes[u].p))
+
+            found = cheapest_path(s, g, steps)
+            if found is not None and (best is None or found[1] < best.cost):
+                nodes, cost = found
                 secs = [self.nodes[self.secondary_node(x)].p for x in nodes]
-                best = Path(
-                    nodes,
-                    secs,
-                    principal,
-                    dist[g],
-                    sum(self.edges[e].g for e in zip(nodes[:-1], nodes[1:], strict=True)),
-                )
+                g_sum = sum(self.edges[e].g for e in zip(nodes[:-1], nodes[1:], strict=True))
+                best = Path(nodes, secs, principal, cost, g_sum)
         stats = dict(self.stats(), expansions=0, iterations=0, reused=True)
         if best is None:
             stats["time_s"] = time.perf_counter() - t0

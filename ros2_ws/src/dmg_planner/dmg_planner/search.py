@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import heapq
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,14 +57,11 @@ class SecondaryFinger:
         return None
 
 
-def dijkstra(dmg: OnlineDMG, start: int, goal: int, sec_root: int, criterion: str) -> Path | None:
-    """The cheapest principal path start -> goal whose secondary finger stays valid throughout."""
-    if criterion not in CRITERIA:
-        raise ValueError(f"unknown criterion {criterion!r}; use {' or '.join(CRITERIA)}")
-    sec = SecondaryFinger(dmg, sec_root)
-    if sec(start) is None or sec(goal) is None:
-        return None
-    le = dmg.params.le
+def cheapest_path(
+    start: int, goal: int, steps: Callable[[int], Iterable[tuple[int, float]]]
+) -> tuple[list[int], float] | None:
+    """Dijkstra from start to goal: (nodes, cost) of the cheapest path, or None. steps(u) gives the
+    (v, weight) of the moves out of u; the online and the offline DMG each say what theirs are."""
     dist, prev = {start: 0.0}, {}
     heap = [(0.0, start)]
     while heap:
@@ -72,11 +70,7 @@ def dijkstra(dmg: OnlineDMG, start: int, goal: int, sec_root: int, criterion: st
             break
         if d > dist[u]:
             continue
-        for v in dmg.out[u]:
-            if sec(v) is None:
-                continue
-            e = dmg.edges[(u, v)]
-            w = e.length if criterion == "shortest" else (1.0 - e.g) + 0.01 * e.length / le
+        for v, w in steps(u):
             nd = d + w
             if nd < dist.get(v, np.inf):
                 dist[v], prev[v] = nd, u
@@ -86,9 +80,31 @@ def dijkstra(dmg: OnlineDMG, start: int, goal: int, sec_root: int, criterion: st
     nodes = [goal]
     while nodes[-1] != start:
         nodes.append(prev[nodes[-1]])
-    nodes.reverse()
+    return nodes[::-1], dist[goal]
+
+
+def dijkstra(dmg: OnlineDMG, start: int, goal: int, sec_root: int, criterion: str) -> Path | None:
+    """The cheapest principal path start -> goal whose secondary finger stays valid throughout."""
+    if criterion not in CRITERIA:
+        raise ValueError(f"unknown criterion {criterion!r}; use {' or '.join(CRITERIA)}")
+    sec = SecondaryFinger(dmg, sec_root)
+    if sec(start) is None or sec(goal) is None:
+        return None
+    le = dmg.params.le
+
+    def steps(u: int):
+        for v in dmg.out[u]:
+            if sec(v) is None:
+                continue
+            e = dmg.edges[(u, v)]
+            yield v, (e.length if criterion == "shortest" else (1.0 - e.g) + 0.01 * e.length / le)
+
+    found = cheapest_path(start, goal, steps)
+    if found is None:
+        return None
+    nodes, cost = found
     g = sum(dmg.edges[(a, b)].g for a, b in zip(nodes[:-1], nodes[1:], strict=True))
-    return Path(nodes, [sec(n) for n in nodes], 1, dist[goal], g)
+    return Path(nodes, [sec(n) for n in nodes], 1, cost, g)
 
 
 def search(dmg: OnlineDMG, task: TaskNodes, criterion: str = "shortest") -> Path | None:
