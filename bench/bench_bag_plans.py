@@ -180,6 +180,7 @@ def main() -> None:
                 params, contact_tol=base.contact_tol, palm_margin=base.palm_margin
             )
             res = plan(dmg, Gi, Gd, "certainty")
+            t_plan.append(time.perf_counter() - t0)  # (the replay on the true shape below is not planning)
             graphs.append((res.success, res.stats["nodes"], res.stats["components"]))
             outcomes["planned" if res.success else f"no plan: {res.message}"] += 1
             if res.success:
@@ -190,7 +191,7 @@ def main() -> None:
                 problems.update(q.split(": ", 1)[1].split(" is ")[0] for q in rr.problems[:1])
         except PlannerError as e:
             outcomes[f"refused: {e}"] += 1
-        t_plan.append(time.perf_counter() - t0)
+            t_plan.append(time.perf_counter() - t0)
     n = sum(outcomes.values())
     print(f"bag {a.bag}, {n} frames, completion {completer.settings}, planner {params}")
     print(f"\nplanned on {outcomes['planned']} of {n} frames")
@@ -219,7 +220,10 @@ def main() -> None:
                 "completed cloud under the initial fingertips, along the true outward normal (- inside): "
                 + ", ".join(f"g{k + 1} median {np.median(o[:, k]):+.1f} mm" for k in range(2))
             )
-        print(f"completion {np.median(t_complete):.2f} s median, planning {np.median(t_plan):.2f} s median")
+        print(
+            f"completion {np.median(t_complete):.2f} s median, planning {1000 * np.median(t_plan):.1f} ms median "
+            f"(p95 {1000 * np.percentile(t_plan, 95):.0f} ms)"
+        )
     for label, ok in (("planned", True), ("no plan", False)):
         g = np.array([(n_, c_) for s_, n_, c_ in graphs if s_ == ok], float).reshape(-1, 2)
         if len(g):
