@@ -183,14 +183,6 @@ def describe(response) -> None:
             )
 
 
-def loop_counts(message: str) -> dict:
-    """replans and corrections, as the executor's result message gives them ("(r replans, c corrections)")."""
-    import re
-
-    m = re.search(r"\((\d+) replans, (\d+) corrections\)", message)
-    return {"replans": int(m[1]), "corrections": int(m[2])} if m else {"replans": None, "corrections": None}
-
-
 def save_image(msg: Image | None, path: Path) -> None:
     if msg is None:
         return
@@ -370,7 +362,7 @@ def main() -> int:
         p, o = grasp_errors(final, Gd)
         ok = 100 * p <= SUCCESS_P_CM and o <= SUCCESS_O_PCT
         print(f"[demo] executor: {res.message}")
-        tagged = "measured by the tag" in res.message  # else the executor's grasp is the planned one
+        tagged = res.measured  # else the executor's grasp is the planned one
         by_tag = (
             f"by the tag: err_p {100 * res.err_p:.2f} cm, err_o {res.err_o_percent:.2f} %"
             if tagged
@@ -389,7 +381,7 @@ def main() -> int:
             err_p_cm_tag=100 * res.err_p if tagged else None, err_o_pct_tag=res.err_o_percent if tagged else None,
             motions=int(res.motions_done),
             planned_motions=len(first.motions), executor_message=res.message, measured_after_motions=len(measures),
-            **loop_counts(res.message),
+            replans=int(res.replans), corrections=int(res.corrections),
         )  # fmt: skip
         print(f"[demo] pictures: {OUT}/before.png, after.png, paths.png, errors.png, graph.png")
         return 0 if result_json["success"] else 1

@@ -119,6 +119,9 @@ def test_a_plan_is_executed_with_feedback_at_every_phase(nodes, call, ros_client
     _, result = client.send(goal)
     assert result.success, result.message
     assert result.motions_done == len(goal.motions)
+    # the loop's state in the result's fields, as the message words it (here the box's tag faces away)
+    assert not result.measured and "as planned (no tag in view)" in result.message, result.message
+    assert f"({result.replans} replans, {result.corrections} corrections)" in result.message
     phases = [f.phase for f in client.feedback]
     assert phases[0] == "plan" and {"approach", "contact", "push", "release", "retreat"} <= set(phases)
     moved = truth_pose(ros_client_node) - before

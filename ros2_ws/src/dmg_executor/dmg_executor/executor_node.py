@@ -217,6 +217,11 @@ class ExecutorNode(Node):
         reached = loop.reached
         self.grasps[goal.object_id] = reached
         result.reached_grasp, result.motions_done = grasp_to_msg(reached), loop.motions_done
+        result.measured, result.replans, result.corrections = (
+            bool(loop.measured),
+            loop.replans,
+            loop.corrections,
+        )
         result.err_p = err_p(reached.g1, reached.g2, Gd.g1, Gd.g2)
         result.err_o_percent = err_o_percent(reached.q_wxyz, Gd.q_wxyz)
         if loop.stopped:
