@@ -1,6 +1,6 @@
 """The demo's success over several runs: scripts/demo.py --seed S for S = 0 .. N-1, one after the other.
 
-    nice .venv/bin/python bench/bench_demo.py --runs 10 [--json]
+    nice .venv/bin/python bench/bench_demo.py --runs 10 [--json] [--update-from-views]
 
 Each run is the whole mission across processes (sim_node, perception_node, planner_node,
 executor_node; scripts/demo.py) with its own slip and image-noise seed; its out/demo/result.json is
@@ -29,6 +29,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--timeout", type=float, default=900.0, help="per run [s]")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--update-from-views", action="store_true", help="scripts/demo.py's flag of that name")
     args = ap.parse_args()
     rows = []
     for seed in range(args.runs):
@@ -36,7 +37,8 @@ def main() -> None:
         t0 = time.perf_counter()
         try:
             subprocess.run(
-                [sys.executable, str(ROOT / "scripts" / "demo.py"), "--seed", str(seed), "--no-bag"],
+                [sys.executable, str(ROOT / "scripts" / "demo.py"), "--seed", str(seed), "--no-bag"]
+                + (["--update-from-views"] if args.update_from_views else []),
                 cwd=ROOT, timeout=args.timeout, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False,
             )  # fmt: skip
             r = (

@@ -285,6 +285,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seed", type=int, default=0, help="the sim's slip and image-noise seed")
     ap.add_argument("--no-bag", action="store_true", help="do not record the session")
+    ap.add_argument(
+        "--update-from-views", action="store_true",
+        help="send perception's newest completed cloud (moved into the object frame with the measured grasp) "
+        "with every replan: the planner updates its graph from the new view (executor_node's update_from_views)",
+    )  # fmt: skip
     args = ap.parse_args()
     t_start = time.perf_counter()
     OUT.mkdir(parents=True, exist_ok=True)
@@ -296,7 +301,8 @@ def main() -> int:
               "-p", f"seed:={args.seed}", "-p", "depth_rate:=1.0", "-p", "rgb_rate:=1.0"),
         start("perception_node", "--ros-args", *PERCEPTION),
         start("planner_node", "--ros-args", "-p", f"graph_dir:={graph_dir}"),
-        start("executor_node", "--ros-args", "-p", f"tag_size:={TAG_SIZE}"),
+        start("executor_node", "--ros-args", "-p", f"tag_size:={TAG_SIZE}",
+              "-p", f"update_from_views:={'true' if args.update_from_views else 'false'}"),
     ]  # fmt: skip
     rclpy.init()
     demo = Demo(record=not args.no_bag)

@@ -10,7 +10,14 @@ from tag_scene import H_T_MESH
 from dmg_executor.arms import DualArm
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import Executor
-from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, onto_cloud, run_closed_loop
+from dmg_executor.feedback import (
+    LoopSettings,
+    TagGrasp,
+    grasp_errors,
+    onto_cloud,
+    run_closed_loop,
+    view_in_object_frame,
+)
 from dmg_executor.sim import HOLD_ARMS, PushSim, TagView
 from dmg_executor.world import SlipModel
 from dmg_perception.shapes import make_box
@@ -157,3 +164,22 @@ def test_a_measurement_far_off_the_plan_is_looked_at_again_and_otherwise_not_bel
     )
     assert not loop.measured and loop.replans == 0 and loop.corrections == 0, loop.message
     assert grasp_errors(loop.reached, GD)[0] < 1e-6  # the planned grasp
+
+
+def test_a_new_view_comes_into_the_object_frame_with_the_measured_grasp(setup):
+    """Perception's cloud after a push is in the holding tcp frame, where the object has moved by the
+    push: with the grasp measured now it lands on the object-frame cloud the plan was made on (points
+    and normals). Catches the inverse transform, or normals moved like points."""
+    from dmg_executor.push import O_T_tcp
+
+    ex, shape, cloud, q0, dmg, motions = setup
+    G = Grasp(
+        [0.012, -0.015, 0.003], [0.012, 0.015, 0.003], [np.cos(0.1), 0.0, np.sin(0.1), 0.0]
+    )  # slid, turned
+    H_T_O = np.linalg.inv(O_T_tcp(G))
+    P_H = cloud.points @ H_T_O[:3, :3].T + H_T_O[:3, 3]
+    N_H = cloud.normals @ H_T_O[:3, :3].T
+    P_O, N_O = view_in_object_frame(P_H, N_H, G)
+    np.testing.assert_allclose(P_O, cloud.points, atol=1e-9)
+    np.testing.assert_allclose(N_O, cloud.normals, atol=1e-9)
+    assert not np.allclose(P_H, cloud.points, atol=1e-3)  # the view itself is elsewhere

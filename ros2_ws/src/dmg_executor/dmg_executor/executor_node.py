@@ -41,7 +41,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, Image, JointState
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 import yumi_description as yd
@@ -49,14 +49,14 @@ from dmg_executor import rgb
 from dmg_executor.conversions import grasp_from_msg, grasp_to_msg, motions_from_msgs, pose_to_msg
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import Executor, PhasePlan
-from dmg_executor.feedback import LoopSettings, MotionReport, TagGrasp, run_closed_loop
+from dmg_executor.feedback import LoopSettings, MotionReport, TagGrasp, run_closed_loop, view_in_object_frame
 from dmg_msgs.action import ExecutePlan
 from dmg_msgs.srv import ManageGraphs, PlanInHand
 from dmg_perception.camera import Camera
 from dmg_planner.exceptions import PlannerError
 from dmg_planner.geometry import err_o_percent, err_p
 from dmg_planner.grasp import Grasp
-from dmg_planner.pointcloud2 import msg_to_cloud
+from dmg_planner.pointcloud2 import arrays_to_msg, msg_to_arrays, msg_to_cloud
 
 ARMS_TOPIC = "/yumi_arms_controller/joint_trajectory"
 GRIPPER_TOPIC = "/yumi_gripper_{s}_controller/joint_trajectory"
@@ -79,6 +79,7 @@ class ExecutorNode(Node):
             "goal_tol_m": LoopSettings.goal_tol_m, "goal_tol_pct": LoopSettings.goal_tol_pct,
             "max_replans": LoopSettings.max_replans, "max_corrections": LoopSettings.max_corrections,
             "outlier_m": LoopSettings.outlier_m, "sense_tries": LoopSettings.sense_tries,
+            "update_from_views": False, "view_topic": "/perception/completed_cloud", "view_wait_s": 5.0,
         }.items():  # fmt: skip
             self.declare_parameter(k, v)
         self.p = lambda k: self.get_parameter(k).value  # noqa: E731
@@ -89,6 +90,7 @@ class ExecutorNode(Node):
         self._q_lock = threading.Lock()
         self._busy = threading.Lock()
         self.grasps: dict[str, Grasp] = {}  # where each object's last goal left the grasp
+        self.views_sent = 0  # new views sent with replans (update_from_views)
         sensors, actions = MutuallyExclusiveCallbackGroup(), ReentrantCallbackGroup()
         self.create_subscription(
             JointState, "/joint_states", self.on_joint_states, 10, callback_group=sensors
@@ -107,6 +109,11 @@ class ExecutorNode(Node):
         self.create_subscription(
             CameraInfo, self.p("rgb_info_topic"), self.on_camera_info, 2, callback_group=sensors
         )
+        self._view: tuple[float, PointCloud2] | None = None  # (its stamp [s], perception's newest Po)
+        if self.p("update_from_views"):
+            self.create_subscription(
+                PointCloud2, self.p("view_topic"), self.on_view, 2, callback_group=sensors
+            )
         self.pub_tag = self.create_publisher(PoseStamped, "~/tag_pose", 10)
         self.server = ActionServer(
             self, ExecutePlan, "~/execute", execute_callback=self.execute, goal_callback=lambda g: GoalResponse.ACCEPT,
@@ -167,6 +174,30 @@ class ExecutorNode(Node):
         with self._q_lock:
             self._image = (time.monotonic(), np.ascontiguousarray(image), msg.header.frame_id)
 
+    def on_view(self, msg: PointCloud2) -> None:
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        with self._q_lock:
+            self._view = (stamp, msg)
+
+    def _new_view(self, G: Grasp, since: float) -> PointCloud2 | None:
+        """Perception's first completed cloud of a depth frame taken at or after `since` [s, ROS time],
+        moved into the object frame with the grasp G measured now; None when none comes within
+        view_wait_s (or it cannot be read)."""
+        deadline = time.monotonic() + float(self.p("view_wait_s"))
+        while time.monotonic() < deadline:
+            with self._q_lock:
+                view = self._view
+            if view is not None and view[0] >= since:
+                try:
+                    P, N, f = msg_to_arrays(view[1])
+                except PlannerError as e:
+                    self.get_logger().warning(f"a new view ignored: {e}")
+                    return None
+                P_O, N_O = view_in_object_frame(P, N, G)
+                return arrays_to_msg(P_O, N_O, f, frame_id="object")
+            time.sleep(0.05)
+        return None
+
     # ---------- the action ----------
 
     def execute(self, handle):
@@ -205,6 +236,7 @@ class ExecutorNode(Node):
                 raise TagNotVisible(int(self.p("tag_id")), str(self.p("tag_family")), ())
             return self._measure(eye)
 
+        self.views_sent = 0
         settings = LoopSettings(**{k: self.p(k) for k in (
             "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
             "outlier_m", "sense_tries",
@@ -231,6 +263,8 @@ class ExecutorNode(Node):
         ok = result.err_p <= self.p("success_err_p_m") and result.err_o_percent <= self.p("success_err_o_pct")
         result.success = loop.motions_done >= len(motions) and ok and loop.left == 0
         result.message = loop.message + (f" (open loop: {why_open})" if why_open else "")
+        if self.p("update_from_views"):
+            result.message += f" [{self.views_sent} new views sent with the replans]"
         handle.succeed()
         return result
 
@@ -285,6 +319,12 @@ class ExecutorNode(Node):
             raise ExecutorError(f"the planner's {self.p('plan_service')} service is not available")
         request = PlanInHand.Request(object_id=object_id, criterion=PlanInHand.Request.CRITERION_SHORTEST)
         request.initial_grasp, request.desired_grasp = grasp_to_msg(G), grasp_to_msg(Gd)
+        if self.p("update_from_views"):  # a view taken now, with the arms at rest: the graph updated with it
+            now = self.get_clock().now().nanoseconds * 1e-9
+            view = self._new_view(G, now)
+            if view is not None:
+                request.cloud = view
+                self.views_sent += 1
         done = threading.Event()
         future = self.planner.call_async(request)
         future.add_done_callback(lambda f: done.set())

@@ -27,6 +27,7 @@ import numpy as np
 
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import ExecutionPlan, Executor, PhasePlan, Robot
+from dmg_executor.push import O_T_tcp
 from dmg_executor.tag import anchor, find_tag, grasp_from_tag
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
@@ -94,6 +95,17 @@ def _measure(sense: Callable[[], Grasp], planned: Grasp, s: LoopSettings) -> tup
             return G, True, rejected
         rejected += 1
     return planned, False, rejected
+
+
+def view_in_object_frame(
+    P_H: np.ndarray, N_H: np.ndarray | None, G: Grasp
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """A cloud seen now in the holding tcp frame (perception's Po after pushes), in the object frame O
+    the plan uses, for the grasp G held now (measured): O_T_H = O_T_tcp(G) moves points and turns
+    normals (a new view of the object for the planner's graph update)."""
+    T = O_T_tcp(G)
+    P_O = np.asarray(P_H, float) @ T[:3, :3].T + T[:3, 3]
+    return P_O, None if N_H is None else np.asarray(N_H, float) @ T[:3, :3].T
 
 
 def grasp_errors(G: Grasp, ref: Grasp) -> tuple[float, float]:
