@@ -194,9 +194,11 @@ class SceneChecker:
             for side in sides - {OBJECT}
             for name in (*self.arms.arm(side).joints, *self.arms.arm(side).finger_joints)
         }
-        out = {k for k, g in enumerate(self.geom_model.geometryObjects) if g.parentJoint in joints}
-        return out | {
-            k for k, g in enumerate(self.geom_model.geometryObjects) if g.name == OBJECT and OBJECT in sides
+        names = {OBJECT} & sides
+        return {
+            k
+            for k, g in enumerate(self.geom_model.geometryObjects)
+            if g.parentJoint in joints or g.name in names
         }
 
 

@@ -295,9 +295,7 @@ class Executor:
         """q -> H_T_O during a push: the object rides on the pusher's pad from the touch on (the pad
         sticks; the holder turning about it, or the pusher moving it, changes only H_T_O)."""
         world_T_O = self.arms.tcp_pose(q_touch, self.holder) @ np.linalg.inv(O_T_tcp(p.before))
-        P_T_O = np.linalg.solve(self.arms.tcp_pose(q_touch, self.pusher), world_T_O)
-
-        P_T_O = pin.SE3(P_T_O)
+        P_T_O = pin.SE3(np.linalg.solve(self.arms.tcp_pose(q_touch, self.pusher), world_T_O))
 
         def H_T_O(q: np.ndarray) -> np.ndarray:
             world_T = self.arms.tcp_poses(q)

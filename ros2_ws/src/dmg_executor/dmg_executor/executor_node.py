@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 import rclpy
@@ -58,6 +60,7 @@ from dmg_planner.geometry import err_o_percent, err_p
 from dmg_planner.grasp import Grasp
 from dmg_planner.pointcloud2 import arrays_to_msg, msg_to_arrays, msg_to_cloud
 
+T = TypeVar("T")
 ARMS_TOPIC = "/yumi_arms_controller/joint_trajectory"
 GRIPPER_TOPIC = "/yumi_gripper_{s}_controller/joint_trajectory"
 SEND_RATE = 50.0  # trajectory points per second sent to the controller
@@ -183,19 +186,32 @@ class ExecutorNode(Node):
         """Perception's first completed cloud of a depth frame taken at or after `since` [s, ROS time],
         moved into the object frame with the grasp G measured now; None when none comes within
         view_wait_s (or it cannot be read)."""
-        deadline = time.monotonic() + float(self.p("view_wait_s"))
-        while time.monotonic() < deadline:
+
+        def fresh() -> PointCloud2 | None:
             with self._q_lock:
                 view = self._view
-            if view is not None and view[0] >= since:
-                try:
-                    P, N, f = msg_to_arrays(view[1])
-                except PlannerError as e:
-                    self.get_logger().warning(f"a new view ignored: {e}")
-                    return None
-                P_O, N_O = view_in_object_frame(P, N, G)
-                return arrays_to_msg(P_O, N_O, f, frame_id="object")
-            time.sleep(0.05)
+            return view[1] if view is not None and view[0] >= since else None
+
+        msg = self._wait_for(fresh, float(self.p("view_wait_s")), 0.05)
+        if msg is None:
+            return None
+        try:
+            P, N, f = msg_to_arrays(msg)
+        except PlannerError as e:
+            self.get_logger().warning(f"a new view ignored: {e}")
+            return None
+        P_O, N_O = view_in_object_frame(P, N, G)
+        return arrays_to_msg(P_O, N_O, f, frame_id="object")
+
+    @staticmethod
+    def _wait_for(read: Callable[[], T | None], wait_s: float, period: float) -> T | None:
+        """read()'s first value that is not None within wait_s [s], polled every period [s]; else None."""
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            got = read()
+            if got is not None:
+                return got
+            time.sleep(period)
         return None
 
     # ---------- the action ----------
@@ -249,11 +265,8 @@ class ExecutorNode(Node):
         reached = loop.reached
         self.grasps[goal.object_id] = reached
         result.reached_grasp, result.motions_done = grasp_to_msg(reached), loop.motions_done
-        result.measured, result.replans, result.corrections = (
-            bool(loop.measured),
-            loop.replans,
-            loop.corrections,
-        )
+        result.measured = bool(loop.measured)
+        result.replans, result.corrections = loop.replans, loop.corrections
         result.err_p = err_p(reached.g1, reached.g2, Gd.g1, Gd.g2)
         result.err_o_percent = err_o_percent(reached.q_wxyz, Gd.q_wxyz)
         if loop.stopped:
@@ -288,14 +301,16 @@ class ExecutorNode(Node):
     def _fresh_image(self, after: float) -> tuple[np.ndarray, str, np.ndarray]:
         """(rgb image, its frame, q) of the first colour image received after `after` [monotonic s]."""
         wait = float(self.p("image_wait_s"))
-        deadline = time.monotonic() + wait
-        while time.monotonic() < deadline:
+
+        def fresh() -> tuple[float, np.ndarray, str] | None:
             with self._q_lock:
                 got = self._image
-            if got is not None and got[0] > after and self._camera is not None:
-                return got[1], got[2], self.q()
-            time.sleep(0.02)
-        if got is None:
+            return got if got is not None and got[0] > after and self._camera is not None else None
+
+        got = self._wait_for(fresh, wait, 0.02)
+        if got is not None:
+            return got[1], got[2], self.q()
+        if self._image is None:
             missing = f"no colour image received on {self.p('rgb_topic')}"
         elif self._camera is None:
             missing = f"no camera_info received on {self.p('rgb_info_topic')}"
@@ -314,7 +329,8 @@ class ExecutorNode(Node):
         self.pub_tag.publish(pose_to_msg(eye.last.camera_T_tag, frame, self.get_clock().now().to_msg()))
 
     def _replan(self, object_id: str, G: Grasp, Gd: Grasp):
-        """Motions from G to Gd on the planner's stored graph of object_id (no cloud sent)."""
+        """Motions from G to Gd on the planner's stored graph of object_id (no cloud sent, unless
+        update_from_views sends a new view for the planner to update the graph with)."""
         if not self.planner.wait_for_service(timeout_sec=10.0):
             raise ExecutorError(f"the planner's {self.p('plan_service')} service is not available")
         request = PlanInHand.Request(object_id=object_id, criterion=PlanInHand.Request.CRITERION_SHORTEST)

@@ -46,9 +46,8 @@ class LoopSettings:
     goal_tol_pct: float = 1.5  # ... or this far in orientation
     max_replans: int = 3
     max_corrections: int = 2
-    outlier_m: float = (
-        0.02  # a measurement this far (err_p) off the motion's planned grasp is not believed ...
-    )
+    # a measurement this far (err_p) off the motion's planned grasp is not believed ...
+    outlier_m: float = 0.02
     sense_tries: int = 3  # ... and the tag is looked at again, at most this many times in all
 
     def __post_init__(self):
@@ -82,9 +81,9 @@ def onto_cloud(G: Grasp, cloud: ObjectCloud, reach: float = SNAP_REACH) -> Grasp
 def _measure(sense: Callable[[], Grasp], planned: Grasp, s: LoopSettings) -> tuple[Grasp, bool, int]:
     """(grasp, measured, measurements rejected): the first measurement within s.outlier_m of the
     planned grasp, looking again (a new image) after one that is not seen or is further off, at most
-    s.sense_tries times; the planned grasp (not measured) when none is. A 20 mm tag seen from 1.2 m
-    sometimes comes out tilted by tens of degrees (IPPE's two-fold ambiguity of a small square), which
-    15 cm from the grasp moves the measured grasp by centimetres; a push does not."""
+    s.sense_tries times; the planned grasp (not measured) when none is. In the demo a 20 mm tag seen
+    from 1.2 m, 15 cm from the grasp, sometimes put the measured grasp 4 to 7 cm off a truth that was
+    on plan (most likely a wrong tilt: IPPE's two-fold ambiguity of a small square); a push does not."""
     rejected = 0
     for _ in range(s.sense_tries):
         try:

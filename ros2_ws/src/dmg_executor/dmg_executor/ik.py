@@ -247,10 +247,7 @@ class DualArmIK:
         history: list[float] = []
         for _ in range(self.max_iterations):
             H, c, error = self._objective(problem, q, goals, q_posture)
-            history.append(_score(error, pos_tol, rot_tol))
-            if self._within(error, CONVERGED * pos_tol, CONVERGED * rot_tol):
-                break
-            if len(history) > STALL_ITERATIONS and history[-1] > STALL_RATIO * history[-1 - STALL_ITERATIONS]:
+            if self._stops(history, error, pos_tol, rot_tol):
                 break
             q = q + self._step(problem, q, H, c)
         else:
@@ -258,6 +255,14 @@ class DualArmIK:
         out = seed.copy()
         out[problem.q_idx] = q
         return out, error
+
+    def _stops(self, history: list[float], error: dict, pos_tol: float, rot_tol: float) -> bool:
+        """Whether a seed stops at this error (appended to its history of scores): converged within
+        CONVERGED of the tolerances, or stalled (not below STALL_RATIO of its score STALL_ITERATIONS ago)."""
+        history.append(_score(error, pos_tol, rot_tol))
+        if self._within(error, CONVERGED * pos_tol, CONVERGED * rot_tol):
+            return True
+        return len(history) > STALL_ITERATIONS and history[-1] > STALL_RATIO * history[-1 - STALL_ITERATIONS]
 
     def _objective(
         self, problem: _Problem, q: np.ndarray, goals: dict[str, pin.SE3], q_posture: np.ndarray
@@ -302,10 +307,7 @@ class DualArmIK:
         history: list[float] = []
         for _ in range(self.max_iterations):
             error = self._reduced_errors(problem, configuration, targets)
-            history.append(_score(error, pos_tol, rot_tol))
-            if self._within(error, CONVERGED * pos_tol, CONVERGED * rot_tol):
-                break
-            if len(history) > STALL_ITERATIONS and history[-1] > STALL_RATIO * history[-1 - STALL_ITERATIONS]:
+            if self._stops(history, error, pos_tol, rot_tol):
                 break
             velocity = pink.solve_ik(
                 configuration, [*problem.tasks.values(), problem.posture], self.dt, solver="daqp",

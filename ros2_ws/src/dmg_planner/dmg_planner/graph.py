@@ -110,6 +110,13 @@ class Graph:
             c = parent[c]
         return c
 
+    def memoized(self, key: tuple, compute):
+        """compute(), once per key: for what depends on the cloud, the gripper and the key alone (kept
+        across requests and shared with working copies, as the free angles and the face patches)."""
+        if key not in self._memo:
+            self._memo[key] = compute()
+        return self._memo[key]
+
     def comp_of(self, n: int) -> int:
         """The current component of node n."""
         return self.find(self.nodes[n].comp)
@@ -267,12 +274,12 @@ class Graph:
         R = reference_direction(A)
         P, n_theta = self.cloud.collision_points, self.params.n_theta
         key = ("free", G.g1.tobytes(), G.g2.tobytes(), n_theta)
-        both = self._memo.get(key)
-        if both is None:
-            both = self.gripper.free_angles_many(
+        both = self.memoized(
+            key,
+            lambda: self.gripper.free_angles_many(
                 P, np.array([G.g1, G.g2]), A, R, np.full(2, G.width), n_theta
-            )
-            self._memo[key] = both
+            ),
+        )
         for a, r, free, sign in zip(A, R, both, (1, -1), strict=True):
             k = self.angle_bin_raw(a, r, G.R[:, 2])
             Theta = next((m for m in theta_runs(free) if m[k]), None)

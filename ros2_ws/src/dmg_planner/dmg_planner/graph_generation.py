@@ -73,13 +73,6 @@ class GraphGeneration:
         key = ("patch", p.tobytes(), a.tobytes(), self.params.le, self.params.zeta)
         return self.memoized(key, lambda: self._patch_axis(p, a))
 
-    def memoized(self, key: tuple, compute):
-        """compute(), once per key: for what depends on the cloud, the gripper and the key alone (kept
-        across requests and shared with working copies, as the free angles and the face patches)."""
-        if key not in self._memo:
-            self._memo[key] = compute()
-        return self._memo[key]
-
     def _patch_axis(self, p: np.ndarray, a: np.ndarray) -> np.ndarray | None:
         idx = np.sort(self.cloud.tree.query_ball_point(p, 2.5 * self.params.le))  # not the tree's order
         if len(idx) < 10:
