@@ -2,18 +2,25 @@
 
     dmg-record-sim --out out/bags/hammer_40 --frames 40 --seed 7      # once: 40 frames of the demo's scene
     nice .venv/bin/python bench/bench_bag_plans.py --bag out/bags/hammer_40 [--set iterations=40 ...] [--weights FILE]
+    # another held object or grasp: the same --object/--grasp-x/--roll as recorded, e.g.
+    dmg-record-sim --out out/bags/box_40 --frames 40 --seed 13 --object gelatin_box --grasp-x 0 --roll 90
+    nice .venv/bin/python bench/bench_bag_plans.py --bag out/bags/box_40 --truth gelatin_box --object-class box \
+        --grasp-x 0 --roll 90
 
 For each depth image of the bag (with the nearest joint state and the latest camera_info), what
 perception_node does (self-filter, segmentation into the gripper frame, completion with the given
 settings, by default the node's), then what planner_node does with the completed cloud for the
-demo's task (scripts/demo.py: slide the grasp 3 cm along the handle and turn it by 20 degrees, the
+demo's task (scripts/demo.py: slide the grasp 3 cm along the handle and turn it by 20 degrees, from
+the grasp the bag's joint states hold, the
 partial-shape parameters of Sec. V-B unless --param overrides them, most certain path), on a fresh
-graph per frame. Reported:
+graph per frame; perception_node's free space (the frame's raw depth) unless --no-free-space. Reported:
 frames that planned, why the others did not, the distance of the initial grasp's contacts to the
 cloud, whether each plan is valid when replayed kinematically on the true shape (fingertips on the
 object, opening in range, gripper free), the motions per plan (median, max), how many frames' clouds
 have a push point for the straight slide from the initial grasp (the ray from the grasp centre along
-the slide leaves the cloud there and passes (3)), the completion and planning times.
+the slide leaves the cloud there and passes (3)), how far the plans' push points lie from the true
+surface (a pusher meets the real object that much before or after its planned contact), the
+completion and planning times.
 
 Levers (docs/BENCHMARKS.md, "Perception to plan"):
     --no-contacts   complete without the grasp's finger pads (perception_node's use_contacts:=false)
@@ -39,16 +46,17 @@ from tqdm import tqdm
 
 from dmg_executor.bag import read_bag
 from dmg_executor.exceptions import BagError
-from dmg_perception.camera import Camera
+from dmg_perception.camera import Camera, depth_to_meters
 from dmg_perception.cloud_msg import image_to_depth
 from dmg_perception.completion import ShapeCompleter, settings_with
 from dmg_perception.exceptions import WeightsError
+from dmg_perception.free_space import SeenFree
 from dmg_perception.fusion import ViewFusion
 from dmg_perception.geometry import nn_distances, outward_normals
 from dmg_perception.pipeline import RobotView, process_frame
 from dmg_perception.segmentation import Segmenter
 from dmg_perception.self_filter import SelfFilter
-from dmg_perception.shapes import pose, ycb_shape
+from dmg_perception.shapes import held_pose, ycb_shape
 from dmg_perception.views import perfect_hidden_side
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.dmg import motion_cone_ok
@@ -101,6 +109,10 @@ def main() -> None:
         help="YCB stand-in the bag shows, to replay the plans against its true surface ('' for none)",
     )
     p.add_argument("--grasp-x", type=float, default=-0.05, help="as given to dmg-record-sim")
+    p.add_argument("--slide", type=float, default=-0.03, help="the task's slide along x [m] (the demo's)")
+    p.add_argument("--turn", type=float, default=20.0, help="the task's turn [deg] (the demo's)")
+    p.add_argument("--roll", type=float, default=0.0, help="as given to dmg-record-sim [deg]")
+    p.add_argument("--tcp-z", type=float, default=0.0, help="as given to dmg-record-sim [m]")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a completion setting")
     p.add_argument(
         "--param",
@@ -113,6 +125,11 @@ def main() -> None:
     p.add_argument("--weights", help="shape prior weights (default: the shipped ones)")
     p.add_argument("--no-contacts", action="store_true", help="complete without the finger pads")
     p.add_argument("--oracle", choices=("hidden", "truth"), help="replace the completion (a diagnostic)")
+    p.add_argument(
+        "--no-free-space",
+        action="store_true",
+        help="keep completed points the view saw through (perception_node's use_free_space:=false)",
+    )
     p.add_argument("--first", type=int, help="only the first N frames of the bag")
     p.add_argument("--fuse", type=int, default=1, help="frames fused before completing (1: each alone)")
     a = p.parse_args()
@@ -131,16 +148,20 @@ def main() -> None:
     completer.warm_up()
     robot, segmenter, self_filter = RobotView(skip_links=("table",)), Segmenter(), None
     fusion = ViewFusion(a.fuse) if a.fuse > 1 else None
-    Gi, Gd = demo_task()
+    if not recorded:
+        p.error(f"{a.bag} has no depth image with a joint state and a camera_info before it")
+    pads = robot.finger_pads(robot.configuration(recorded[0][1].name, recorded[0][1].position))
+    Gi, Gd = demo_task(float(np.linalg.norm(pads[1].tip - pads[0].tip)), a.slide, a.turn)  # recorded opening
     contacts = np.array([Gi.g1, Gi.g2])
     true_cloud, valid, problems = None, 0, Counter()
     if a.truth:  # the true surface in the gripper frame, where Po is
-        T = pose((-a.grasp_x, 0.0, 0.0))
+        T = held_pose(a.grasp_x, a.roll, a.tcp_z)
         P, N = ycb_shape(a.truth).sample_surface(20000, rng=0)
         true_cloud = ObjectCloud(P @ T[:3, :3].T + T[:3, 3], N @ T[:3, :3].T)
         at = true_cloud.nearest(contacts)[1]  # the true surface under the fingertips
     outcomes, gaps, noise, graphs, t_complete, t_plan = Counter(), [], [], [], [], []
     offsets = []  # per frame, g1 and g2: the completed cloud under the fingertip, along the true normal
+    push_gaps = []  # per push of a plan: its push point's distance to the true surface
     motions, straight = [], 0  # motions per plan; frames with a push point for the straight slide
     slide = (Gd.g1 - Gi.g1)[None]
     for image, js, info in tqdm(recorded, desc="frames", mininterval=2):
@@ -160,7 +181,14 @@ def main() -> None:
             fusion.add(Pv, np.linalg.inv(world_T_gripper) @ world_T_camera, camera)
             Pv = fusion.fused()
         q = robot.configuration(js.name, js.position)
-        c = completer.complete(Pv, a.object_class, pads=None if a.no_contacts else robot.finger_pads(q))
+        seen = None
+        if not a.no_free_space:  # the raw view (robot included) in the object (gripper) frame
+            seen = SeenFree(
+                depth_to_meters(raw, encoding), camera, np.linalg.inv(world_T_gripper) @ world_T_camera
+            )
+        c = completer.complete(
+            Pv, a.object_class, pads=None if a.no_contacts else robot.finger_pads(q), free=seen
+        )
         t_complete.append(c.seconds)
         cloud = ObjectCloud(c.Po, c.normals, c.f)
         if a.oracle:
@@ -186,6 +214,9 @@ def main() -> None:
             if res.success:
                 motions.append(len(res.motions))
             if res.success and true_cloud is not None:
+                for m in res.motions:
+                    if m.push_point is not None:
+                        push_gaps.append(float(true_cloud.nearest(np.asarray(m.push_point)[None])[0][0]))
                 rr = replay(true_cloud, GripperModel.from_config(), Gi, Gd, res.motions)
                 valid += rr.valid
                 problems.update(q.split(": ", 1)[1].split(" is ")[0] for q in rr.problems[:1])
@@ -204,6 +235,12 @@ def main() -> None:
             print(f"  {k} x {why}")
     if motions:
         print(f"motions per plan: median {np.median(motions):g}, max {max(motions)}")
+    if push_gaps:
+        g = 1000 * np.asarray(push_gaps)
+        print(
+            f"push points to the true surface: median {np.median(g):.1f} mm, 90th percentile "
+            f"{np.percentile(g, 90):.1f} mm, max {g.max():.1f} mm ({len(g)} pushes)"
+        )
     print(
         f"clouds with a push point for the straight slide from the initial grasp: {straight} of {len(gaps)}"
     )

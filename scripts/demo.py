@@ -64,15 +64,16 @@ from dmg_planner.planner_node import grasp_to_msg  # noqa: E402
 from dmg_planner.tasks import rotate_about_line  # noqa: E402
 
 
-def demo_task() -> tuple[Grasp, Grasp]:
+def demo_task(width: float = 0.029, slide: float = -0.03, turn_deg: float = 20.0) -> tuple[Grasp, Grasp]:
     """The demo's Gi and Gd: slide the grasp 3 cm along the handle and turn it by 20 degrees.
 
     The object frame is the gripper frame at the initial grasp: fingers on its y axis, Q the identity.
+    width: the opening at Gi (the demo's hammer handle: 29 mm; another held object: its width there);
+    slide [m, along x] and turn_deg: the same kind of task elsewhere (bench_bag_plans.py's --slide, --turn).
     """
-    width = 0.029
     Gi = Grasp([0.0, -width / 2, 0.0], [0.0, width / 2, 0.0], [1.0, 0.0, 0.0, 0.0])
-    slid = Grasp(Gi.g1 + [-0.03, 0, 0], Gi.g2 + [-0.03, 0, 0], Gi.q_wxyz)
-    return Gi, rotate_about_line(slid, np.radians(20.0))
+    slid = Grasp(Gi.g1 + [slide, 0, 0], Gi.g2 + [slide, 0, 0], Gi.q_wxyz)
+    return Gi, rotate_about_line(slid, np.radians(turn_deg))
 
 
 def start(name: str, *args: str) -> subprocess.Popen:

@@ -34,9 +34,10 @@ from dmg_executor.bag_player import record_sim_main
 from dmg_executor.conversions import motions_from_msgs
 from dmg_executor.sim import HeldObjectSim
 from dmg_msgs.srv import CompleteShape, PlanInHand
-from dmg_perception.camera import Camera
+from dmg_perception.camera import Camera, depth_to_meters
 from dmg_perception.cloud_msg import image_to_depth, msg_to_columns
 from dmg_perception.completion import ShapeCompleter
+from dmg_perception.free_space import SeenFree
 from dmg_perception.geometry import chamfer
 from dmg_perception.pipeline import RobotView, process_frame
 from dmg_perception.scene import OBJECT, render_frame
@@ -110,7 +111,8 @@ def replayed() -> Replayed:
         raw, encoding, camera, world_T_camera, world_T_gripper, shapes, SelfFilter(camera), Segmenter()
     )
     assert r.Pv is not None, r.message
-    c = ShapeCompleter().complete(r.Pv, "hammer", pads=robot.finger_pads(q))  # use_contacts
+    seen = SeenFree(depth_to_meters(raw, encoding), camera, np.linalg.inv(world_T_gripper) @ world_T_camera)
+    c = ShapeCompleter().complete(r.Pv, "hammer", pads=robot.finger_pads(q), free=seen)  # use_contacts
     Gi, Gd = demo_task()
     dmg = new_dmg(ObjectCloud(c.Po, c.normals, c.f), DMGParams().replace(**PARTIAL))  # as planner_node does
     return Replayed(raw, r, c, plan(dmg, Gi, Gd, "certainty"))
@@ -193,16 +195,12 @@ def test_the_completed_cloud_is_closer_to_the_true_surface_than_pv(truth, replay
     assert set(np.round(c.f, 3)) == {0.9, 0.5}
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="since perception_node's use_contacts default (c29c19c) the demo's task finds no path on the "
-    "demo's frame (max_it=300); without the finger pads it plans, valid on the true hammer. Of the bag's 4 "
-    "frames: with pads 2 plan, 0 valid; without 3 plan, 1 valid",
-)
 def test_the_demos_task_plans_valid_on_the_true_hammer(truth, replayed):
     """The plan replayed on the TRUE hammer: fingertips on its surface, opening in range, the gripper
     free of it at every step. Planted bugs caught: a plan whose gripper goes into the real hammer
-    (Theta or the palm ignored), a wrong final grasp (err_p, err_o)."""
+    (Theta or the palm ignored), a wrong final grasp (err_p, err_o). (It had failed since the finger
+    pads went into completion, c29c19c, until the view's free space, the mirrored visible side and the
+    filled holes: issue 14.)"""
     res = replayed.plan
     assert res.success, res.message
     Gi, Gd = demo_task()
@@ -266,7 +264,9 @@ def test_the_player_feeds_perception_node_and_planner_node(
     req.initial_grasp, req.desired_grasp = grasp_to_msg(Gi), grasp_to_msg(Gd)
     req.parameter_names, req.parameter_values = list(PARTIAL), [float(v) for v in PARTIAL.values()]
     answer = call(PlanInHand, "/dmg_planner/plan", req, timeout=120.0)
-    offline = replayed.plan  # the node plans what the core plans on that cloud (validity: the test above)
+    # the node plans what the core plans on the cloud it got (float32 in the message: a tie between the
+    # fingers may fall the other way on the float64 Po; validity of the core's plan: the test above)
+    offline = plan(new_dmg(ObjectCloud(P, N, f), DMGParams().replace(**PARTIAL)), Gi, Gd, "certainty")
     assert (answer.success, answer.message) == (offline.success, offline.message)
     if offline.success:
         mine = motions_from_msgs(answer.motions)

@@ -106,7 +106,7 @@ def record_sim_main(argv: list[str] | None = None) -> int:
     """dmg-record-sim: record a session of the simulated YuMi holding a YCB stand-in into a bag."""
     from dmg_executor.bag import write_bag
     from dmg_executor.sim import HeldObjectSim
-    from dmg_perception.shapes import pose, ycb_shape
+    from dmg_perception.shapes import held_pose, ycb_shape
 
     ap = argparse.ArgumentParser(prog="dmg-record-sim", description=record_sim_main.__doc__)
     ap.add_argument("--out", required=True, help="new rosbag2 folder to write")
@@ -118,6 +118,18 @@ def record_sim_main(argv: list[str] | None = None) -> int:
         type=float,
         default=-0.05,
         help="where along its x axis the object is held [m, object frame] (default: the hammer's handle)",
+    )
+    ap.add_argument(
+        "--roll",
+        type=float,
+        default=0.0,
+        help="the object turned about its x axis first [deg] (90: a box held across its third side)",
+    )
+    ap.add_argument(
+        "--tcp-z",
+        type=float,
+        default=0.0,
+        help="the object's origin this far beyond the tcp along the approach axis [m] (away from the palm)",
     )
     ap.add_argument(
         "--execute",
@@ -132,7 +144,9 @@ def record_sim_main(argv: list[str] | None = None) -> int:
     try:
         if args.frames <= 0:
             raise BagError(f"--frames must be positive, got {args.frames}")
-        sim = HeldObjectSim(shape=ycb_shape(args.object), tcp_T_object=pose((-args.grasp_x, 0.0, 0.0)))
+        sim = HeldObjectSim(
+            shape=ycb_shape(args.object), tcp_T_object=held_pose(args.grasp_x, args.roll, args.tcp_z)
+        )
         frames = tqdm(
             sim.session(args.frames, seed=args.seed), total=5 * args.frames, desc="recording", unit="msg"
         )

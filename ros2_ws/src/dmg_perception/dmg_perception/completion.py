@@ -14,7 +14,11 @@ onto a local quadric fit, and points added between the sensor's pixels, so that 
 less noisy and as dense as the reconstructed one. Also beyond the paper, the grasp's finger pads
 (contacts.py), when given, are observations of the hidden side: their contact patch C joins Diff in
 (2) and (1) with weight contact_weight, E(z) = Diff(T(Pv), dec(z)) + w_c Diff(T(C), dec(z)) - beta
-log p(z), and Po gets C as measured points and loses the decoded points inside a finger.
+log p(z), and Po gets C as measured points and loses the decoded points inside a finger. With the
+pads, the visible side mirrored about the grasp (the plane midway between the fingertips) joins Pr
+where the prior agrees (mirror_tol). Po's holes (the decoder's open handle end, the gaps between its
+patches) are filled from a watertight Poisson surface through it (close_depth). Given the depth view
+(free_space.SeenFree), no completed point stays where the camera saw through.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import open3d as o3d
 import torch
 from scipy.spatial import cKDTree
 
@@ -44,6 +49,10 @@ from dmg_perception.shape_prior import ShapePrior, grid_uv
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "shape_prior.pt"
 F_VISIBLE = 0.9
 F_RECONSTRUCTED = 0.5
+# the Poisson surface's cube, in diameters of Po's bounding cube: room to close an open end at Po's own
+# extreme (Open3D's 1.1 cuts a tube there; 1.4 caps it, and valid plans on the first 20 frames of the
+# second hammer recording went 16 -> 18 of 20)
+POISSON_SCALE = 1.4
 
 
 @dataclass
@@ -73,6 +82,9 @@ class CompletionSettings:
     mls_decoded: int = 0  # neighbours of a moving least squares fit of Pr too (below 12: Pr as decoded)
     contact_weight: float = 1.0  # weight of the finger pads' contact patch C in (2) and (1) (0: unused)
     contact_radius: float = 0.004  # radius of C around each fingertip [m] (0: no patch, in (1) nor in Po)
+    finger_margin: float = 0.002  # with the pads: Pv points deeper than this inside a finger are dropped
+    mirror_tol: float = 0.005  # with the pads: Pv mirrored about the grasp, where within this of dec(z*)
+    close_depth: int = 6  # octree depth of the Poisson surface filling Po's holes, given the view (0: none)
     min_points: int = 10
     seed: int = 0
 
@@ -98,7 +110,8 @@ def settings_with(items: list[str], base: CompletionSettings | None = None) -> C
 class Completion:
     """Po = Pv + Pr in the object frame with normals and certainty f, and how it was found.
 
-    Po's first n_visible points are the visible side: the n_measured finite points of the given Pv,
+    Po's first n_visible points are the visible side: the n_measured finite points of the given Pv
+    (with the pads: those not inside a finger),
     row for row (moved onto the moving least squares fit when mls_k >= 12), then the points added
     between them, then the n_contact points of the finger pads' contact patch; the rest is Pr.
     """
@@ -130,6 +143,29 @@ class Completion:
 def certainty(points: np.ndarray, Po: np.ndarray, f: np.ndarray) -> np.ndarray:
     """f at arbitrary points: the value of the nearest point of Po (the paper's rule off Po)."""
     return f[cKDTree(Po).query(np.atleast_2d(points), k=1)[1]]
+
+
+def mirror_about_grasp(P: np.ndarray, pads) -> np.ndarray:
+    """P reflected in the plane midway between the two fingertip contacts, normal to the grasp axis."""
+    a, b = pads[0].tip, pads[1].tip
+    n = (b - a) / np.linalg.norm(b - a)
+    return P - 2.0 * ((P - (a + b) / 2) @ n)[:, None] * n
+
+
+def holes_filled(Po: np.ndarray, depth: int, gap: float) -> np.ndarray:
+    """The points of a watertight surface through Po (Open3D's screened Poisson reconstruction at
+    this octree depth in a cube POISSON_SCALE times Po's, from Po's outward normals) that lie
+    farther than gap from Po: Po's holes,
+    such as the end of a handle that the decoder leaves open, closed. As many surface samples as Po
+    has points are drawn (seeded); a surface far from the object is left to the free-space test."""
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Po))
+    pc.normals = o3d.utility.Vector3dVector(outward_normals(Po))
+    mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+        pc, depth=depth, scale=POISSON_SCALE, linear_fit=True, n_threads=1
+    )  # (one thread: the same surface every time, as the node and the benchmarks must agree)
+    o3d.utility.random.seed(0)
+    S = np.asarray(mesh.sample_points_uniformly(len(Po)).points)
+    return S[cKDTree(Po).query(S, k=1)[0] > gap]
 
 
 class ShapeCompleter:
@@ -215,11 +251,14 @@ class ShapeCompleter:
         beta: float | None = None,
         iterations: int | None = None,
         pads=None,
+        free=None,
         **overrides,
     ) -> Completion:
         """Complete the visible points Pv (N, 3, object frame, any orientation) of an object of `object_class`.
 
         pads: the holding gripper's finger pads (contacts.FingerPad, object frame) at this grasp, or None.
+        free: the depth view Pv comes from (free_space.SeenFree), or None: completed points in the space
+        it saw through are dropped.
         """
         t0 = time.perf_counter()
         s = self.settings if not overrides else type(self.settings)(**{**self.settings.__dict__, **overrides})
@@ -227,6 +266,10 @@ class ShapeCompleter:
         iterations = s.iterations if iterations is None else int(iterations)
         onehot = self.model.onehot(object_class)
         Pv = check_cloud(Pv, "Pv", s.min_points)
+        if pads is not None:  # a point inside a finger is the finger itself (its edge pixels) or noise
+            Pv = check_cloud(
+                Pv[~inside_fingers(Pv, pads, s.finger_margin)], "Pv outside the fingers", s.min_points
+            )
         rng = np.random.default_rng(s.seed)
         torch.manual_seed(s.seed)
         c, axes = pca_axes(Pv)
@@ -274,11 +317,28 @@ class ShapeCompleter:
         object_T_prior[:3, 3] = c - R.detach().numpy().T @ t.detach().numpy()
         visible = np.concatenate(mls_resample(Pv, s.mls_k, s.mls_upsample))  # mls_k < 12: Pv as given
         visible = np.concatenate([visible, patch])  # the contact patch: measured by touch
-        gap = cKDTree(visible).query(decoded, k=1)[0]
-        keep = gap > s.visible_gap
-        if pads is not None:  # no part of the object inside a finger
-            keep &= ~inside_fingers(decoded, pads)
-        Pr = mls_resample(decoded[keep], s.mls_decoded, 0.0)[0]  # mls_decoded < 12: as decoded
+
+        def possible(P):  # not inside a finger, not where the camera saw through
+            out = np.ones(len(P), bool)
+            if pads is not None:
+                out &= ~inside_fingers(P, pads)
+            if free is not None:
+                out &= ~free.contains(P)
+            return P[out]
+
+        mirrored = np.zeros((0, 3))  # the visible side mirrored about the grasp, where the prior agrees
+        if pads is not None and s.mirror_tol > 0:
+            mirrored = mirror_about_grasp(visible[: len(visible) - len(patch)], pads)
+            ok = cKDTree(decoded).query(mirrored, k=1)[0] <= s.mirror_tol
+            ok &= cKDTree(visible).query(mirrored, k=1)[0] > s.visible_gap
+            mirrored = possible(mirrored[ok])
+        known = np.concatenate([visible, mirrored])
+        decoded_left = possible(decoded[cKDTree(known).query(decoded, k=1)[0] > s.visible_gap])
+        Pr = np.concatenate([mirrored, mls_resample(decoded_left, s.mls_decoded, 0.0)[0]])
+        if s.close_depth > 0 and free is not None:  # only where the view can carve what bulges out
+            Pr = np.concatenate(
+                [Pr, possible(holes_filled(np.concatenate([visible, Pr]), s.close_depth, s.visible_gap))]
+            )
         Po = np.concatenate([visible, Pr])
         f = np.r_[np.full(len(visible), F_VISIBLE), np.full(len(Pr), F_RECONSTRUCTED)]
         return Completion(

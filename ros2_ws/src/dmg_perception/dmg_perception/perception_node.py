@@ -12,7 +12,9 @@ camera's. Stamps going backwards (a bag played again) restart the completion tim
 joint states and the queued view of the old timeline.
 
 With use_contacts, the holding gripper's finger pads at the frame's joint state go with Pv into
-completion (contacts.py: the grasp's contacts observe the hidden side). With fuse_frames > 1 the
+completion (contacts.py: the grasp's contacts observe the hidden side), and with use_free_space
+the frame's raw depth view (free_space.SeenFree: no completed point where the camera saw through).
+With fuse_frames > 1 the
 node fuses that many views of the object standing still in the gripper (fusion.ViewFusion; a robot
 motion or a moved object restarts it) and decides when it has seen enough: once the window is
 full it completes the fused cloud every completion_period, and publishes Po only when two
@@ -36,10 +38,11 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 
 import yumi_description as yd
 from dmg_msgs.srv import CompleteShape
-from dmg_perception.camera import Camera
+from dmg_perception.camera import Camera, depth_to_meters
 from dmg_perception.cloud_msg import cloud_to_msg, fill_image, image_to_depth, msg_to_xyz, xyz_columns
 from dmg_perception.completion import CompletionSettings, ShapeCompleter
 from dmg_perception.exceptions import CameraError, PerceptionError
+from dmg_perception.free_space import SeenFree
 from dmg_perception.fusion import ViewFusion
 from dmg_perception.geometry import chamfer
 from dmg_perception.pipeline import RobotView, process_frame
@@ -124,6 +127,8 @@ class PerceptionNode(Node):
             "refine_pose": d.refine_pose,
             "mls_k": d.mls_k,
             "mls_upsample": d.mls_upsample,
+            "mirror_tol": d.mirror_tol,
+            "close_depth": d.close_depth,
             "weights": "",
             "margin": SelfFilter.margin,
             "gripper_margin": SelfFilter.gripper_margin,
@@ -132,6 +137,7 @@ class PerceptionNode(Node):
             "completion_period": 2.0,
             "max_pixels": MAX_PIXELS,  # larger depth images and camera_info are refused
             "use_contacts": True,  # the finger pads at the grasp as observations of the hidden side
+            "use_free_space": True,  # no completed point where the depth view saw through
             "fuse_frames": 1,  # views fused before completing (1: each view alone)
             "stable_tol": 0.0015,  # [m] fused: Po is published once two completions differ less
             "skip_links": ["table"],
@@ -294,6 +300,10 @@ class PerceptionNode(Node):
         frame = self.cloud_frame()
         self.pub_pv.publish(cloud_to_msg(PointCloud2(), xyz_columns(r.Pv), frame, stamp))
         pads = self.robot.finger_pads(q) if self.param("use_contacts") else None
+        seen = None
+        if self.param("use_free_space"):  # the raw view, robot included, in the gripper frame
+            gripper_T_camera = np.linalg.inv(world_T_gripper) @ world_T_camera
+            seen = SeenFree(depth_to_meters(raw, encoding), self.camera, gripper_T_camera)
         Pv, fused = r.Pv, self.fusion.window > 1
         if fused:
             with self.job_ready:
@@ -308,7 +318,7 @@ class PerceptionNode(Node):
         if period > 0 and now - self.last_completion >= period:
             self.last_completion = now
             with self.job_ready:  # replaces a job the worker has not started: the newest view wins
-                self.job = (Pv, stamp, frame, pads, self.generation if fused else None)
+                self.job = (Pv, stamp, frame, pads, seen, self.generation if fused else None)
                 self.job_ready.notify()
 
     def completion_worker(self) -> None:
@@ -318,9 +328,9 @@ class PerceptionNode(Node):
                 self.job_ready.wait_for(lambda: self.job is not None or self.stopping)
                 if self.stopping:
                     return
-                (Pv, stamp, frame, pads, generation), self.job = self.job, None
+                (Pv, stamp, frame, pads, seen, generation), self.job = self.job, None
             try:
-                c = self.complete(Pv, self.param("object_class"), 0.0, 0, pads)
+                c = self.complete(Pv, self.param("object_class"), 0.0, 0, pads, seen)
             except (PerceptionError, ValueError, KeyError) as e:
                 self.get_logger().warn(f"completion failed: {e}")
                 continue
@@ -352,7 +362,7 @@ class PerceptionNode(Node):
         )
         return True
 
-    def complete(self, Pv: np.ndarray, object_class: str, beta: float, iterations: int, pads=None):
+    def complete(self, Pv: np.ndarray, object_class: str, beta: float, iterations: int, pads=None, seen=None):
         if not 0 <= iterations <= MAX_ITERATIONS:
             raise ValueError(
                 f"iterations must be 0 (the node's default) to {MAX_ITERATIONS}, not {iterations}"
@@ -364,6 +374,7 @@ class PerceptionNode(Node):
                 Pv,
                 object_class or self.param("object_class"),
                 pads=pads,
+                free=seen,
                 beta=beta if beta > 0 else self.param("beta"),
                 iterations=iterations if iterations > 0 else self.param("iterations"),
                 pose_search=self.param("pose_search"),
@@ -372,6 +383,8 @@ class PerceptionNode(Node):
                 refine_pose=self.param("refine_pose"),
                 mls_k=self.param("mls_k"),
                 mls_upsample=self.param("mls_upsample"),
+                mirror_tol=self.param("mirror_tol"),
+                close_depth=self.param("close_depth"),
             )
 
     def destroy_node(self) -> None:

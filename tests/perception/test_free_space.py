@@ -1,0 +1,135 @@
+"""The view's free space, the mirrored visible side and the filled holes in completion (issue 14)."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import yumi_description as yd
+from dmg_perception.camera import Camera, depth_to_points
+from dmg_perception.completion import ShapeCompleter, holes_filled, mirror_about_grasp
+from dmg_perception.contacts import finger_pads
+from dmg_perception.free_space import SeenFree
+from dmg_perception.segmentation import Segmenter
+from dmg_perception.self_filter import SelfFilter
+from dmg_planner.cloud import ObjectCloud
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+from demo import demo_task  # noqa: E402  (the demo's task, defined once)
+
+from .test_contacts import held  # noqa: E402, F401  (the rendered held hammer, one fixture)
+
+
+@pytest.fixture(scope="module")
+def seen(held):  # noqa: F811
+    """The held hammer's depth view (the same noisy frame as Pv) in the object (gripper) frame."""
+    sim = held[3]
+    depth = sim.depth(np.random.default_rng(3))
+    return SeenFree(depth, sim.camera, np.linalg.inv(sim.world_T_tcp) @ sim.world_T_camera)
+
+
+def test_free_space_is_in_front_of_the_view_and_never_on_the_object(held, seen):  # noqa: F811
+    """Bug it catches: the comparison turned (points behind the surface called free), the noise
+    margin dropped, or the pixel alone instead of its neighbourhood (5 % of the true surface free at
+    the silhouettes). The true surface is not free (at most 0.5 %); the handle made 1.5 cm longer
+    is, mostly (at least 70 % of the part beyond the true end); points 2 cm in front of the visible
+    surface, towards the camera, all but always are; points 2 cm behind it never."""
+    Pv, _, truth, _ = held
+    P = truth.points
+    assert seen.contains(P).mean() <= 0.005
+    longer = P[P[:, 0] < -0.102] - [0.015, 0.0, 0.0]
+    assert seen.contains(longer[longer[:, 0] < -0.12]).mean() >= 0.7
+    to_camera = seen.object_T_camera[:3, 3] - Pv
+    to_camera /= np.linalg.norm(to_camera, axis=1, keepdims=True)
+    assert seen.contains(Pv + 0.02 * to_camera).mean() >= 0.95
+    assert not seen.contains(Pv - 0.02 * to_camera).any()
+
+
+def test_a_pixel_without_a_reading_says_nothing():
+    """Bug it catches: NaN or 0 depth read as 'far' (every point in front of a hole carved away)."""
+    camera = Camera(width=20, height=20, fx=20.0, fy=20.0, cx=10.0, cy=10.0)
+    depth = np.full((20, 20), 1.0)
+    depth[:, :10] = np.nan
+    depth[:, 10:14] = 0.0
+    s = SeenFree(depth, camera, np.eye(4))  # columns: u = 20 x / z + 10
+    P = np.array([[-0.2, 0.0, 0.5], [0.05, 0.0, 0.5], [0.15, 0.0, 0.5], [0.36, 0.0, 1.2]])
+    assert s.contains(P).tolist() == [False, False, True, False]
+
+
+def test_the_mirror_is_the_plane_between_the_fingertips():
+    """Bug it catches: a reflection about the wrong plane (through the origin, or along another axis)."""
+    T1, T2 = np.eye(4), np.eye(4)
+    T1[:3, 3], T2[:3, 3] = [0.01, -0.01, 0.0], [0.01, 0.03, 0.0]  # the plane y = 0.01
+    pads = finger_pads(T1, T2, 0.02, 0.03, 0.005)
+    P = np.array([[0.1, 0.0, 0.2], [0.0, 0.05, -0.1]])
+    assert np.allclose(mirror_about_grasp(P, pads), [[0.1, 0.02, 0.2], [0.0, -0.03, -0.1]])
+
+
+def test_holes_filled_close_an_open_tube():
+    """Bug it catches: the filled surface not returned, returned where the cloud already is, or cut
+    at Po's bounding cube (Open3D's default scale: an end at Po's extreme stays open). A tube of
+    radius 15 mm without its end caps gets points on its axis beyond both ends, within 1.5 cm of
+    them (measured 9 mm), and none within 3 mm of the tube's own points."""
+    rng = np.random.default_rng(0)
+    a, x = rng.uniform(0, 2 * np.pi, 6000), rng.uniform(-0.05, 0.05, 6000)
+    tube = np.c_[x, 0.015 * np.cos(a), 0.015 * np.sin(a)]
+    S = holes_filled(tube, 6, 0.003)
+    on_axis = S[np.hypot(S[:, 1], S[:, 2]) < 0.005]
+    assert -0.065 < on_axis[:, 0].min() < -0.05 and 0.05 < on_axis[:, 0].max() < 0.065
+    assert ObjectCloud(tube).nearest(S)[0].min() > 0.003
+
+
+def test_filled_holes_give_the_demos_slide_a_push_point_near_the_true_end(held):  # noqa: F811
+    """Bug it catches: the holes not filled (the decoder mostly leaves the handle's end open: the ray
+    of the demo's straight slide leaves the cloud without a push point, on 34 of 40 recorded frames),
+    or the filled end not carved by the view (it lies 1 to 2 cm beyond the true end, where the
+    decoded handle stops). On 6 noisy frames of the held hammer: with the holes filled the slide has
+    a push point on more frames than without (measured 6 and 1), each within 1 cm of the true surface
+    (measured 6.7 to 9.7 mm; without the view's free space up to 18.5 mm)."""
+    _, pads, truth, sim = held
+    Gi, Gd = demo_task()
+    completer, seg = ShapeCompleter(), Segmenter()
+    shapes = yd.link_shapes(sim.model, sim.collision_model, sim.q, skip_links=yd.CAMERA_LINKS)
+    self_filter, object_T_camera = SelfFilter(sim.camera), np.linalg.inv(sim.world_T_tcp) @ sim.world_T_camera
+    found = {6: [], 0: []}
+    for seed in range(10, 16):
+        depth = sim.depth(np.random.default_rng(seed))
+        P, _ = depth_to_points(
+            self_filter.apply(depth, shapes, np.linalg.inv(sim.world_T_camera)).depth, sim.camera
+        )
+        Pv = seg.segment(P, sim.world_T_camera, sim.world_T_tcp).Pv
+        seen = SeenFree(depth, sim.camera, object_T_camera)
+        for close_depth, points in found.items():
+            c = completer.complete(Pv, "hammer", pads=pads, free=seen, close_depth=close_depth)
+            cloud = ObjectCloud(c.Po, c.normals, c.f)
+            k = cloud.push_point(Gi.g1[None], Gi.g2[None], (Gd.g1 - Gi.g1)[None])[0]
+            if k >= 0:
+                points.append(cloud.points[k])
+    assert len(found[6]) > len(found[0])
+    assert truth.nearest(np.array(found[6]))[0].max() < 0.01
+
+
+def test_the_mirrored_visible_side_brings_the_hidden_side_nearer_the_truth(held, seen):  # noqa: F811
+    """Bug it catches: the mirror about the wrong plane or not used (mirror_tol ignored). On the held
+    hammer Pv lies on the camera's side of the handle; mirrored about the grasp it is the side under
+    g2, where the decoder is 1 to 3 mm off: Pr's median distance to the true surface falls (measured
+    1.94 -> 1.66 mm without filling the holes)."""
+    Pv, pads, truth, _ = held
+    completer = ShapeCompleter()
+    plain = completer.complete(Pv, "hammer", pads=pads, mirror_tol=0.0, close_depth=0)
+    mirrored = completer.complete(Pv, "hammer", pads=pads, close_depth=0)
+    before, after = (np.median(truth.nearest(c.Pr)[0]) for c in (plain, mirrored))
+    assert after < before - 0.0002
+
+
+def test_visible_points_inside_a_finger_are_dropped(held):  # noqa: F811
+    """Bug it catches: Kinect points inside a holding finger (its own edge pixels, or noise behind a
+    pad) kept in Pv: the planner then finds the initial grasp's finger in the object and refuses it.
+    Points put 4 mm behind either pad (inside the finger) are gone from Po; those 1 mm behind (noise
+    within finger_margin) and the rest of Pv stay, row for row."""
+    Pv, pads, _, _ = held
+    behind = np.array([p.tip + 0.01 * p.along - d * p.normal for p in pads for d in (0.004, 0.001)])
+    c = ShapeCompleter().complete(np.r_[Pv, behind], "hammer", pads=pads, mls_k=0, close_depth=0)
+    assert c.n_measured == len(Pv) + 2
+    assert np.allclose(c.Po[: len(Pv)], Pv) and np.allclose(c.Po[len(Pv) : c.n_measured], behind[1::2])
