@@ -339,6 +339,8 @@ def main() -> int:
                 continue
             goal = ExecutePlan.Goal(object_id="hammer", motions=first.motions, cloud=Po)
             goal.initial_grasp, goal.desired_grasp = grasp_to_msg(Gi), grasp_to_msg(Gd)
+            goal.criterion = request.criterion  # replans and corrections: as this plan was made
+            goal.parameter_names, goal.parameter_values = request.parameter_names, request.parameter_values
             print(f"[demo] ExecutePlan: {len(first.motions)} motions, closed loop on the AprilTag")
             log = []
             res = execute(demo, goal, log)

@@ -188,3 +188,50 @@ def test_a_second_goal_is_refused_and_cancel_mid_push_stops_both_arms(nodes, cal
     settled = [q for t, q in states if t > 0.3]
     assert len(settled) > 5
     assert np.max(np.abs(settled[-1] - settled[0])) < 1e-4  # at rest: the controllers hold
+
+
+def test_replans_ask_the_planner_with_the_plans_own_criterion_and_parameters():
+    """Bug it catches: replans and corrections from a measured grasp sent with the planner's defaults
+    (the shortest path, full-shape parameters) instead of those the plan was made with. In the demo a
+    6 mm corrective slide on the completed hammer then found no path within the default max_it, where
+    with the plan's partial-shape parameters it is one push. An in-process executor_node asks a
+    stand-in planner service, which records the request."""
+    import os
+
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+
+    from dmg_executor.executor_node import ExecutorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=1 + os.getpid() % 200)
+    seen = []
+
+    def planner(request, response):
+        seen.append(request)
+        response.success, response.message = False, "stand-in planner"
+        return response
+
+    node = ExecutorNode(context=context)
+    stand_in = rclpy.create_node("stand_in_planner", context=context)
+    stand_in.create_service(PlanInHand, "/dmg_planner/plan", planner)
+    spinner = MultiThreadedExecutor(num_threads=2, context=context)
+    spinner.add_node(node)
+    spinner.add_node(stand_in)
+    thread = threading.Thread(target=spinner.spin, daemon=True)
+    thread.start()
+    try:
+        goal = ExecutePlan.Goal(object_id="hammer", criterion=PlanInHand.Request.CRITERION_CERTAINTY)
+        goal.parameter_names, goal.parameter_values = ["zeta", "max_it"], [0.003, 300.0]
+        with pytest.raises(Exception, match="stand-in planner"):
+            node._replan(goal, GI, GD)
+        (request,) = seen
+        assert request.object_id == "hammer" and request.criterion == PlanInHand.Request.CRITERION_CERTAINTY
+        assert list(request.parameter_names) == ["zeta", "max_it"]
+        assert list(request.parameter_values) == [0.003, 300.0]
+        assert request.cloud.width * request.cloud.height == 0  # the stored graph, no cloud sent
+    finally:
+        spinner.shutdown()
+        node.destroy_node()
+        stand_in.destroy_node()
+        rclpy.shutdown(context=context)

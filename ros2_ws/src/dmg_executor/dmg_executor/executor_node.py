@@ -69,8 +69,8 @@ SEND_RATE = 50.0  # trajectory points per second sent to the controller
 class ExecutorNode(Node):
     """Executes plans of in-hand motions with both arms."""
 
-    def __init__(self):
-        super().__init__("dmg_executor")
+    def __init__(self, **node_kwargs):
+        super().__init__("dmg_executor", **node_kwargs)  # (node_kwargs: e.g. a test's context)
         for k, v in {
             "holder": "right", "pusher": "left", "planner_graphs_service": "/dmg_planner/manage_graphs",
             "grasp_tol_m": 0.005, "grasp_tol_deg": 5.0, "success_err_p_m": 0.01, "success_err_o_pct": 10.0,
@@ -259,7 +259,7 @@ class ExecutorNode(Node):
         )})  # fmt: skip
         loop = run_closed_loop(
             self.core, _RosRobot(self), motions, Gi, Gd, cloud, sense,
-            lambda G, D: self._replan(goal.object_id, G, D), settings, on_phase, on_motion,
+            lambda G, D: self._replan(goal, G, D), settings, on_phase, on_motion,
             should_stop=lambda: handle.is_cancel_requested,
         )  # fmt: skip
         reached = loop.reached
@@ -328,12 +328,17 @@ class ExecutorNode(Node):
     def _publish_tag(self, eye: TagGrasp, frame: str) -> None:
         self.pub_tag.publish(pose_to_msg(eye.last.camera_T_tag, frame, self.get_clock().now().to_msg()))
 
-    def _replan(self, object_id: str, G: Grasp, Gd: Grasp):
-        """Motions from G to Gd on the planner's stored graph of object_id (no cloud sent, unless
-        update_from_views sends a new view for the planner to update the graph with)."""
+    def _replan(self, goal, G: Grasp, Gd: Grasp):
+        """Motions from G to Gd on the planner's stored graph of the goal's object, with the criterion
+        and parameter overrides the goal's plan was made with (no cloud sent, unless update_from_views
+        sends a new view for the planner to update the graph with)."""
         if not self.planner.wait_for_service(timeout_sec=10.0):
             raise ExecutorError(f"the planner's {self.p('plan_service')} service is not available")
-        request = PlanInHand.Request(object_id=object_id, criterion=PlanInHand.Request.CRITERION_SHORTEST)
+        request = PlanInHand.Request(object_id=goal.object_id, criterion=goal.criterion)
+        request.parameter_names, request.parameter_values = (
+            list(goal.parameter_names),
+            list(goal.parameter_values),
+        )
         request.initial_grasp, request.desired_grasp = grasp_to_msg(G), grasp_to_msg(Gd)
         if self.p("update_from_views"):  # a view taken now, with the arms at rest: the graph updated with it
             now = self.get_clock().now().nanoseconds * 1e-9
@@ -355,6 +360,10 @@ class ExecutorNode(Node):
         """(motions, Gi, Gd, cloud, q0) of a goal that can run; ValueError / ExecutorError says why not."""
         if not goal.motions:
             raise ValueError("the goal has no motions")
+        if len(goal.parameter_names) != len(goal.parameter_values):
+            raise ValueError(
+                f"the goal has {len(goal.parameter_names)} parameter names but {len(goal.parameter_values)} values"
+            )
         motions = motions_from_msgs(goal.motions)
         Gi, Gd = grasp_from_msg(goal.initial_grasp), grasp_from_msg(goal.desired_grasp)
         if goal.cloud.width * goal.cloud.height == 0:
