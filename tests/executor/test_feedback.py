@@ -24,6 +24,7 @@ from dmg_perception.shapes import make_box
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
 from dmg_planner.grasp import Grasp
+from dmg_planner.motions import Motion
 from dmg_planner.planner import new_dmg, plan
 
 BOX = (
@@ -183,3 +184,53 @@ def test_a_new_view_comes_into_the_object_frame_with_the_measured_grasp(setup):
     np.testing.assert_allclose(P_O, cloud.points, atol=1e-9)
     np.testing.assert_allclose(N_O, cloud.normals, atol=1e-9)
     assert not np.allclose(P_H, cloud.points, atol=1e-3)  # the view itself is elsewhere
+
+
+def test_a_push_that_meets_the_object_late_is_learned_and_the_correction_lengthened(setup):
+    """The planner's cloud has the box's pushed end 6 mm beyond the true one (as a completed end
+    lies 5 to 9 mm off on the recorded hammer frames): the 2 cm slide meets the real box 6 mm late
+    and ends 6 mm short, and a 6 mm corrective push planned on the same cloud would not touch it at
+    all. The loop learns the lost travel from the measured slide and lengthens the corrective push
+    there, ending within its 2 mm goal tolerance; with the learning off (offset_reach_m 0) it stays
+    about 6 mm short. Catches the offset not learned, not applied, or applied with the wrong sign."""
+    ex, shape, _, q0, _, _ = setup
+    longer = make_box(BOX[0], BOX[1] + 0.006, BOX[2])  # the mesh's y is the object's x
+    P, N = longer.sample_surface(8000, rng=0)
+    cloud = ObjectCloud(P @ H_T_MESH[:3, :3].T + H_T_MESH[:3, 3] + [0.003, 0.0, 0.0], N @ H_T_MESH[:3, :3].T)
+    dmg = new_dmg(cloud)
+    first = plan(dmg, GI, GD, "shortest")
+    assert first.success, first.message
+    ends = {}
+    for reach in (0.015, 0.0):
+        sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
+        settings = LoopSettings(offset_reach_m=reach)
+        loop = run_closed_loop(ex, sim, first.motions, GI, GD, cloud, sim.grasp, replanner(dmg), settings)
+        assert sim.held and loop.measured, loop.message
+        ends[reach] = grasp_errors(sim.grasp(), GD)[0]
+        if reach:
+            assert loop.corrections >= 1 and "later than the cloud said" in loop.message, loop.message
+    assert ends[0.015] < 0.002 and ends[0.0] > 0.004, ends
+
+
+def test_a_replan_whose_pushes_cannot_be_made_is_dropped_for_the_plan_in_hand(setup):
+    """Bug it catches: a replan taken without checking its pushes. 40 % of every push slips away, so
+    the loop asks for a replan after the first motion; the planner answers with a translation
+    pushed between the holding fingers, which no pusher reaches. The loop keeps the plan it had
+    (from the measured grasp), runs it to the end and says the replan failed (the corrective plan,
+    as unreachable, then stops it); taken blindly, that replan would stop the loop after the first
+    motion."""
+    ex, shape, cloud, q0, dmg, _ = setup
+    half = Grasp([0.01, -0.015, 0], [0.01, 0.015, 0], [1, 0, 0, 0])
+    motions = [*plan(dmg, GI, half, "shortest").motions, *plan(dmg, half, GD, "shortest").motions]
+    assert len(motions) == 2
+    sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel(**SLIP))
+
+    def unreachable(G, Gd):
+        c = (G.g1 + G.g2) / 2  # the push point at the grasp centre: inside the holding gripper's reach
+        return [
+            Motion("translation", finger1=Gd.g1, finger2=Gd.g2, push_point=c, push_direction=[-1.0, 0, 0])
+        ]
+
+    loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, sim.grasp, unreachable, LoopSettings())
+    assert loop.replans == 0 and "replans failed" in loop.message, loop.message
+    assert loop.motions_done == 2, loop.message  # both motions of the plan in hand ran

@@ -16,18 +16,21 @@ corrected from there (issue 13).
   the cloud (`onto_cloud`), as the planner's own grasps lie on it, and the new plan starts there. At the end, while the measured grasp is off the desired one by more
   than the goal tolerance, a last corrective plan is asked for and executed (at most
   `max_corrections` times). Without a tag in view a motion counts as planned (open loop) and says so.
+  A measured translation shows how much travel the pusher lost before it met the object (the cloud's
+  surface off the true one there: `ContactOffset`); the next translation pushed there runs that much
+  longer.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import ExecutionPlan, Executor, PhasePlan, Robot
-from dmg_executor.push import O_T_tcp
+from dmg_executor.push import O_T_tcp, grasp_after
 from dmg_executor.tag import anchor, find_tag, grasp_from_tag
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
@@ -49,6 +52,11 @@ class LoopSettings:
     # a measurement this far (err_p) off the motion's planned grasp is not believed ...
     outlier_m: float = 0.02
     sense_tries: int = 3  # ... and the tag is looked at again, at most this many times in all
+    # a translation pushed near where an earlier one was (push points this close, directions within
+    # ~25 deg) is lengthened by the travel that one lost: the pusher met the object that much later
+    # than the cloud said (a completed end lies 5 to 9 mm off the true one); at most offset_max
+    offset_reach_m: float = 0.015
+    offset_max_m: float = 0.02
 
     def __post_init__(self):
         for name in ("replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct"):
@@ -58,6 +66,52 @@ class LoopSettings:
             raise ExecutorError("max_replans and max_corrections must be 0 or more")
         if not self.outlier_m > 0 or self.sense_tries < 1:
             raise ExecutorError("outlier_m must be positive and sense_tries at least 1")
+        if self.offset_reach_m < 0 or self.offset_max_m < 0:
+            raise ExecutorError("offset_reach_m and offset_max_m must be 0 or more (0: not learned)")
+
+
+@dataclass(frozen=True)
+class ContactOffset:
+    """What a measured translation says of the surface where it pushed: the pusher travelled `lost`
+    [m] before the object moved with it (planned slide minus measured slide, >= 0)."""
+
+    push_point: np.ndarray  # [object frame]
+    push_direction: np.ndarray  # unit
+    lost: float
+
+    @staticmethod
+    def of(m: Motion, before: Grasp, after: Grasp, s: LoopSettings) -> ContactOffset | None:
+        """The offset a translation m from `before`, measured to end at `after`, shows (None: a rotation)."""
+        if m.type != "translation" or m.push_point is None:
+            return None
+        t = np.asarray(m.finger1, float) - before.g1
+        run = float(np.linalg.norm(t))
+        if run < 1e-9:
+            return None
+        moved = float(((after.g1 + after.g2) / 2 - (before.g1 + before.g2) / 2) @ (t / run))
+        d = np.asarray(m.push_direction, float)
+        return ContactOffset(
+            np.asarray(m.push_point, float),
+            d / np.linalg.norm(d),
+            float(np.clip(run - moved, 0.0, s.offset_max_m)),
+        )
+
+    def lengthened(self, m: Motion, G: Grasp, s: LoopSettings) -> Motion:
+        """m from G, its slide longer by `lost` when it pushes where this offset was seen."""
+        if m.type != "translation" or m.push_point is None or self.lost <= 0:
+            return m
+        d = np.asarray(m.push_direction, float)
+        near = np.linalg.norm(np.asarray(m.push_point, float) - self.push_point) <= s.offset_reach_m
+        if not (near and float(d @ self.push_direction) / np.linalg.norm(d) >= 0.9):
+            return m
+        t = np.asarray(m.finger1, float) - G.g1
+        run = float(np.linalg.norm(t))
+        if run < 1e-9:
+            return m
+        extra = self.lost * t / run
+        return replace(
+            m, finger1=np.asarray(m.finger1, float) + extra, finger2=np.asarray(m.finger2, float) + extra
+        )
 
 
 SNAP_REACH = 0.010  # [m] how far along the grasp line onto_cloud looks for the cloud's surface
@@ -227,6 +281,7 @@ def run_closed_loop(
     done, replans, corrections, reports, message = 0, 0, 0, [], ""
     replan_failures: list[str] = []
     outliers = 0
+    offset: ContactOffset | None = None  # the last translation's lost travel (LoopSettings.offset_reach_m)
     while True:
         if not remaining:
             e_p, e_o = grasp_errors(G, Gd)
@@ -243,8 +298,16 @@ def run_closed_loop(
                 break
             G = snapped
             corrections += 1
+        m0 = remaining[0]  # run longer where an earlier push showed the pusher meets the object late
+        run0 = offset.lengthened(m0, G, s) if offset is not None else m0
         try:  # every remaining push, from the grasp known now, before anything moves
-            ep = ex.plan(robot.joint_positions(), remaining, G, cloud)
+            try:
+                ep = ex.plan(robot.joint_positions(), [run0, *remaining[1:]], G, cloud)
+            except ExecutorError:
+                if run0 is m0:
+                    raise
+                run0 = m0  # the longer push cannot be made (its pusher would reach the holder): as planned
+                ep = ex.plan(robot.joint_positions(), remaining, G, cloud)
         except ExecutorError as e:
             if done == 0:
                 raise
@@ -265,11 +328,13 @@ def run_closed_loop(
         if len(ran) < len(first):
             stopped = f"stopped after {done} motions"
             return LoopResult(G, measured, done, replans, corrections, True, stopped, reports, len(remaining))
-        m, planned = remaining.pop(0), ep.pushes[0].after
+        m, before, planned = remaining.pop(0), G, grasp_after(G, m0)  # where m0 itself leads
         done += 1
         ex.park(robot, q_rest, planned)  # the pusher out of the camera's view of the tag
         G, measured, rejected = _measure(sense, planned, s)
         outliers += rejected
+        if measured and s.offset_reach_m > 0:
+            offset = ContactOffset.of(run0, before, G, s) or offset
         dev = grasp_errors(G, planned)
         report = MotionReport(
             index, m.type, stage, planned, G if measured else None, *dev, *grasp_errors(G, Gd)
@@ -281,8 +346,9 @@ def run_closed_loop(
         if remaining and measured and off and replans < s.max_replans:
             try:
                 snapped = onto_cloud(G, cloud)
-                remaining, stage = list(replan(snapped, Gd)), "replan"
-                G = snapped
+                new = list(replan(snapped, Gd))
+                ex.plan(robot.joint_positions(), new, snapped, cloud)  # its pushes can be made
+                remaining, stage, G = new, "replan", snapped
                 replans += 1
             except (PlannerError, ExecutorError) as e:  # go on with the old plan from the measured grasp
                 replan_failures.append(str(e))
@@ -294,6 +360,8 @@ def run_closed_loop(
     )
     if replan_failures:
         summary += f"; {len(replan_failures)} replans failed (last: {replan_failures[-1][:200]})"
+    if offset is not None and offset.lost > 0.001:
+        summary += f"; the last push met the object {1000 * offset.lost:.1f} mm later than the cloud said"
     if outliers:
         summary += (
             f"; {outliers} tag measurements more than {100 * s.outlier_m:.1f} cm off the plan not believed"
