@@ -243,6 +243,29 @@ class LoopResult:
     left: int = 0  # motions of the last plan not executed (they could not be planned from the grasp reached)
 
 
+def _pushes(
+    ex: Executor,
+    robot: Robot,
+    motions: list[Motion],
+    G: Grasp,
+    cloud: ObjectCloud,
+    offset: ContactOffset | None,
+    s: LoopSettings,
+) -> tuple[ExecutionPlan, Motion]:
+    """Every push of motions (not empty) from G planned from the robot's configuration now, and the
+    first motion as it will run: longer where `offset` showed that the pusher meets the object late,
+    as planned when the longer push cannot be made (its pusher would reach the holder). Raises
+    ExecutorError when the motions' pushes cannot be planned."""
+    m0 = motions[0]
+    run0 = offset.lengthened(m0, G, s) if offset is not None else m0
+    if run0 is not m0:
+        try:
+            return ex.plan(robot.joint_positions(), [run0, *motions[1:]], G, cloud), run0
+        except ExecutorError:
+            pass
+    return ex.plan(robot.joint_positions(), motions, G, cloud), m0
+
+
 def run_closed_loop(
     ex: Executor,
     robot: Robot,
@@ -282,6 +305,7 @@ def run_closed_loop(
     replan_failures: list[str] = []
     outliers = 0
     offset: ContactOffset | None = None  # the last translation's lost travel (LoopSettings.offset_reach_m)
+    ready: tuple[ExecutionPlan, Motion] | None = None  # the pushes of a replan, planned when it was checked
     while True:
         if not remaining:
             e_p, e_o = grasp_errors(G, Gd)
@@ -298,16 +322,9 @@ def run_closed_loop(
                 break
             G = snapped
             corrections += 1
-        m0 = remaining[0]  # run longer where an earlier push showed the pusher meets the object late
-        run0 = offset.lengthened(m0, G, s) if offset is not None else m0
+        m0 = remaining[0]
         try:  # every remaining push, from the grasp known now, before anything moves
-            try:
-                ep = ex.plan(robot.joint_positions(), [run0, *remaining[1:]], G, cloud)
-            except ExecutorError:
-                if run0 is m0:
-                    raise
-                run0 = m0  # the longer push cannot be made (its pusher would reach the holder): as planned
-                ep = ex.plan(robot.joint_positions(), remaining, G, cloud)
+            ep, run0 = ready or _pushes(ex, robot, remaining, G, cloud, offset, s)
         except ExecutorError as e:
             if done == 0:
                 raise
@@ -315,6 +332,7 @@ def run_closed_loop(
                 f"stopped after {done} motions: the rest cannot be executed from the measured grasp: {e}"
             )
             break
+        ready = None
         first = [ph for ph in ep.phases if ph.motion_index == 0]
         index = done
 
@@ -347,7 +365,7 @@ def run_closed_loop(
             try:
                 snapped = onto_cloud(G, cloud)
                 new = list(replan(snapped, Gd))
-                ex.plan(robot.joint_positions(), new, snapped, cloud)  # its pushes can be made
+                ready = _pushes(ex, robot, new, snapped, cloud, offset, s) if new else None  # can be made
                 remaining, stage, G = new, "replan", snapped
                 replans += 1
             except (PlannerError, ExecutorError) as e:  # go on with the old plan from the measured grasp

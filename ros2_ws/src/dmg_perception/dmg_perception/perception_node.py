@@ -300,14 +300,11 @@ class PerceptionNode(Node):
         frame = self.cloud_frame()
         self.pub_pv.publish(cloud_to_msg(PointCloud2(), xyz_columns(r.Pv), frame, stamp))
         pads = self.robot.finger_pads(q) if self.param("use_contacts") else None
-        seen = None
-        if self.param("use_free_space"):  # the raw view, robot included, in the gripper frame
-            gripper_T_camera = np.linalg.inv(world_T_gripper) @ world_T_camera
-            seen = SeenFree(depth_to_meters(raw, encoding), self.camera, gripper_T_camera)
+        gripper_T_camera = np.linalg.inv(world_T_gripper) @ world_T_camera
         Pv, fused = r.Pv, self.fusion.window > 1
         if fused:
             with self.job_ready:
-                if self.fusion.add(Pv, np.linalg.inv(world_T_gripper) @ world_T_camera, self.camera, q):
+                if self.fusion.add(Pv, gripper_T_camera, self.camera, q):
                     self.restart_fusion(clear=False)  # the fusion kept this view alone
                     self.get_logger().info("the robot or the object moved: fusing the views anew")
                 if not self.fusion.full or self.settled:
@@ -317,6 +314,9 @@ class PerceptionNode(Node):
         period = self.param("completion_period")
         if period > 0 and now - self.last_completion >= period:
             self.last_completion = now
+            seen = None  # (made only for a frame that is completed, not for every frame)
+            if self.param("use_free_space"):  # the raw view, robot included, in the gripper frame
+                seen = SeenFree(depth_to_meters(raw, encoding), self.camera, gripper_T_camera)
             with self.job_ready:  # replaces a job the worker has not started: the newest view wins
                 self.job = (Pv, stamp, frame, pads, seen, self.generation if fused else None)
                 self.job_ready.notify()

@@ -36,8 +36,7 @@ def held_pose(grasp_x: float, roll_deg: float = 0.0, z: float = 0.0) -> np.ndarr
     """tcp_T_object of an object held at grasp_x along its x axis, turned by roll_deg about that
     axis first, its origin z beyond the tcp along the approach axis (away from the palm)
     (dmg-record-sim's --grasp-x, --roll and --tcp-z; roll 90: a box held across its third side)."""
-    c, s = np.cos(np.radians(roll_deg)), np.sin(np.radians(roll_deg))
-    return pose((-grasp_x, 0.0, z), np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]))
+    return pose((-grasp_x, 0.0, z), _rot_x(np.radians(roll_deg)))
 
 
 @dataclass
