@@ -145,6 +145,10 @@ def test_bad_goals_get_their_reason_and_the_node_keeps_serving(nodes, call, ros_
     no_cloud = plan_goal(call)
     no_cloud.cloud = arrays_to_msg(np.zeros((0, 3)))
     assert "no cloud" in client.send(no_cloud)[1].message
+    unpaired = plan_goal(call)  # replans would send the planner overrides it cannot pair up
+    unpaired.parameter_names = ["zeta"]
+    out = client.send(unpaired)[1]
+    assert not out.success and "1 parameter names but 0 values" in out.message, out.message
     assert all(n.proc.poll() is None for n in nodes)
 
 

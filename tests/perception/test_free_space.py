@@ -80,6 +80,13 @@ def test_holes_filled_close_an_open_tube():
     assert ObjectCloud(tube).nearest(S)[0].min() > 0.003
 
 
+def test_a_cloud_without_extent_has_no_holes_and_does_not_crash():
+    """Bug it catches: coincident points handed to Open3D's Poisson reconstruction, which kills the
+    process (a segmentation fault, measured), so a degenerate view would take perception_node down."""
+    assert holes_filled(np.zeros((12, 3)), 6, 0.003).shape == (0, 3)
+    assert holes_filled(np.zeros((0, 3)), 6, 0.003).shape == (0, 3)
+
+
 def test_filled_holes_give_the_demos_slide_a_push_point_near_the_true_end(held):  # noqa: F811
     """Bug it catches: the holes not filled (the decoder mostly leaves the handle's end open: the ray
     of the demo's straight slide leaves the cloud without a push point, on 34 of 40 recorded frames),

@@ -157,7 +157,11 @@ def holes_filled(Po: np.ndarray, depth: int, gap: float) -> np.ndarray:
     this octree depth in a cube POISSON_SCALE times Po's, from Po's outward normals) that lie
     farther than gap from Po: Po's holes,
     such as the end of a handle that the decoder leaves open, closed. As many surface samples as Po
-    has points are drawn (seeded); a surface far from the object is left to the free-space test."""
+    has points are drawn (seeded); a surface far from the object is left to the free-space test.
+    A cloud no wider than gap has no holes: none (Open3D's Poisson crashes the process on a cloud
+    of coincident points)."""
+    if len(Po) == 0 or np.ptp(Po, axis=0).max() <= gap:
+        return np.zeros((0, 3))
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Po))
     pc.normals = o3d.utility.Vector3dVector(outward_normals(Po))
     mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
