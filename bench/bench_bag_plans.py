@@ -61,6 +61,7 @@ from dmg_perception.views import perfect_hidden_side
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.dmg import motion_cone_ok
 from dmg_planner.exceptions import PlannerError
+from dmg_planner.grasp import Grasp
 from dmg_planner.gripper import GripperModel
 from dmg_planner.params import DMGParams
 from dmg_planner.planner import new_dmg, plan
@@ -68,7 +69,7 @@ from dmg_planner.replay import replay
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
-from demo import PARTIAL, demo_task  # noqa: E402  (the demo's task, defined once)
+from demo import CRITERION, PARTIAL, demo_task  # noqa: E402  (the demo's task, defined once)
 
 
 def frames(bag: Path):
@@ -97,6 +98,93 @@ def oracle_cloud(kind: str, c, truth: np.ndarray, gap: float) -> ObjectCloud:
         P = truth[rng.choice(len(truth), min(len(truth), len(c.Po)), replace=False)]
         f = np.where(nn_distances(P, c.Pv) <= gap, c.f[0], c.f[-1] if len(c.Pr) else 0.5)
     return ObjectCloud(P, outward_normals(P), f)
+
+
+class Perception:
+    """What perception_node does with one frame: self-filter, segmentation into the gripper frame,
+    (fusion,) completion with its free space; calling it gives (Completion, None) or (None, why)."""
+
+    def __init__(self, completer, object_class: str, no_contacts=False, no_free_space=False, fuse=1):
+        self.completer, self.object_class = completer, object_class
+        self.no_contacts, self.no_free_space = no_contacts, no_free_space
+        self.robot, self.segmenter, self.self_filter = RobotView(skip_links=("table",)), Segmenter(), None
+        self.fusion = ViewFusion(fuse) if fuse > 1 else None
+
+    def opening(self, js) -> float:
+        """The holding gripper's opening in a joint state (its pads' tips apart)."""
+        pads = self.robot.finger_pads(self.robot.configuration(js.name, js.position))
+        return float(np.linalg.norm(pads[1].tip - pads[0].tip))
+
+    def __call__(self, image, js, info):
+        robot = self.robot
+        camera = Camera.from_k(info.width, info.height, list(info.k))
+        if self.self_filter is None or self.self_filter.camera != camera:
+            self.self_filter = SelfFilter(camera)  # its defaults are perception_node's
+        raw, encoding = image_to_depth(image)
+        q = robot.configuration(js.name, js.position)
+        world_T_camera, world_T_gripper, shapes = robot.poses(q)
+        r = process_frame(
+            raw, encoding, camera, world_T_camera, world_T_gripper, shapes, self.self_filter, self.segmenter
+        )
+        if r.Pv is None:
+            return None, r.message
+        Pv = r.Pv
+        if self.fusion is not None:
+            self.fusion.add(Pv, np.linalg.inv(world_T_gripper) @ world_T_camera, camera)
+            Pv = self.fusion.fused()
+        seen = None
+        if not self.no_free_space:  # the raw view (robot included) in the object (gripper) frame
+            seen = SeenFree(
+                depth_to_meters(raw, encoding), camera, np.linalg.inv(world_T_gripper) @ world_T_camera
+            )
+        pads = None if self.no_contacts else robot.finger_pads(q)
+        return self.completer.complete(Pv, self.object_class, pads=pads, free=seen), None
+
+
+@dataclasses.dataclass
+class Planned:
+    """One frame completed and planned as in the demo (result None: nothing to plan on, see message)."""
+
+    cloud: ObjectCloud | None
+    dmg: object
+    result: object
+    Gi: Grasp
+    Gd: Grasp
+    message: str = ""
+
+
+def demo_plan(cloud: ObjectCloud, Gi: Grasp, Gd: Grasp, params: DMGParams | None = None):
+    """(dmg, result) as planner_node plans the demo's request on a new cloud: the gripper fitted with the
+    node's parameters, the request's (params, default the demo's PARTIAL) for the rest."""
+    base = DMGParams()
+    dmg = new_dmg(cloud, base)
+    p = params or base.replace(**PARTIAL)
+    dmg.params = dataclasses.replace(p, contact_tol=base.contact_tol, palm_margin=base.palm_margin)
+    return dmg, plan(dmg, Gi, Gd, CRITERION)
+
+
+def completed_frames(bag: Path, first: int | None = None, threads: int = 2, object_class: str = "hammer"):
+    """Planned for every frame of a bag with perception_node's and the demo's settings."""
+    torch.set_num_threads(threads)
+    recorded = list(frames(bag))[:first]
+    if not recorded:
+        raise BagError(f"{bag} has no depth image with a joint state and a camera_info before it")
+    completer = ShapeCompleter()
+    completer.warm_up()
+    see = Perception(completer, object_class)
+    Gi, Gd = demo_task(see.opening(recorded[0][1]))
+    for image, js, info in recorded:
+        c, why = see(image, js, info)
+        if c is None:
+            yield Planned(None, None, None, Gi, Gd, f"no Pv: {why}")
+            continue
+        cloud = ObjectCloud(c.Po, c.normals, c.f)
+        try:
+            dmg, res = demo_plan(cloud, Gi, Gd)
+        except PlannerError as e:
+            yield Planned(cloud, None, None, Gi, Gd, f"refused: {e}")
+            continue
+        yield Planned(cloud, dmg, res, Gi, Gd, res.message)
 
 
 def main() -> None:
@@ -146,12 +234,10 @@ def main() -> None:
     except (ValueError, PlannerError, BagError, WeightsError) as e:
         p.error(str(e))
     completer.warm_up()
-    robot, segmenter, self_filter = RobotView(skip_links=("table",)), Segmenter(), None
-    fusion = ViewFusion(a.fuse) if a.fuse > 1 else None
+    see = Perception(completer, a.object_class, a.no_contacts, a.no_free_space, a.fuse)
     if not recorded:
         p.error(f"{a.bag} has no depth image with a joint state and a camera_info before it")
-    pads = robot.finger_pads(robot.configuration(recorded[0][1].name, recorded[0][1].position))
-    Gi, Gd = demo_task(float(np.linalg.norm(pads[1].tip - pads[0].tip)), a.slide, a.turn)  # recorded opening
+    Gi, Gd = demo_task(see.opening(recorded[0][1]), a.slide, a.turn)  # the recorded opening
     contacts = np.array([Gi.g1, Gi.g2])
     true_cloud, valid, problems = None, 0, Counter()
     if a.truth:  # the true surface in the gripper frame, where Po is
@@ -165,30 +251,10 @@ def main() -> None:
     motions, straight = [], 0  # motions per plan; frames with a push point for the straight slide
     slide = (Gd.g1 - Gi.g1)[None]
     for image, js, info in tqdm(recorded, desc="frames", mininterval=2):
-        camera = Camera.from_k(info.width, info.height, list(info.k))
-        if self_filter is None or self_filter.camera != camera:
-            self_filter = SelfFilter(camera)  # its defaults are perception_node's
-        raw, encoding = image_to_depth(image)
-        world_T_camera, world_T_gripper, shapes = robot.poses(robot.configuration(js.name, js.position))
-        r = process_frame(
-            raw, encoding, camera, world_T_camera, world_T_gripper, shapes, self_filter, segmenter
-        )
-        if r.Pv is None:
-            outcomes[f"no Pv: {r.message}"] += 1
+        c, why = see(image, js, info)
+        if c is None:
+            outcomes[f"no Pv: {why}"] += 1
             continue
-        Pv = r.Pv
-        if fusion is not None:
-            fusion.add(Pv, np.linalg.inv(world_T_gripper) @ world_T_camera, camera)
-            Pv = fusion.fused()
-        q = robot.configuration(js.name, js.position)
-        seen = None
-        if not a.no_free_space:  # the raw view (robot included) in the object (gripper) frame
-            seen = SeenFree(
-                depth_to_meters(raw, encoding), camera, np.linalg.inv(world_T_gripper) @ world_T_camera
-            )
-        c = completer.complete(
-            Pv, a.object_class, pads=None if a.no_contacts else robot.finger_pads(q), free=seen
-        )
         t_complete.append(c.seconds)
         cloud = ObjectCloud(c.Po, c.normals, c.f)
         if a.oracle:
@@ -203,11 +269,7 @@ def main() -> None:
         straight += bool(motion_cone_ok(cloud, params, pp, slide)[0])
         t0 = time.perf_counter()
         try:  # as planner_node does: the gripper fitted with the node's parameters, the request's for the rest
-            dmg = new_dmg(cloud, base)
-            dmg.params = dataclasses.replace(
-                params, contact_tol=base.contact_tol, palm_margin=base.palm_margin
-            )
-            res = plan(dmg, Gi, Gd, "certainty")
+            dmg, res = demo_plan(cloud, Gi, Gd, params)
             t_plan.append(time.perf_counter() - t0)  # (the replay on the true shape below is not planning)
             graphs.append((res.success, res.stats["nodes"], res.stats["components"]))
             outcomes["planned" if res.success else f"no plan: {res.message}"] += 1

@@ -15,7 +15,7 @@ import numpy as np
 import yumi_description as yd
 from dmg_executor.rgb import color_camera, place_tag, render_rgb, world_T_color
 from dmg_executor.sim import HOLD_ARMS
-from dmg_executor.tag import Tag, anchor, detect_tags, grasp_from_tag
+from dmg_executor.tag import Tag, anchor, detect_tags, grasp_from_corners, grasp_from_tag
 from dmg_executor.world import grasp_in_object_frame, planar_motion
 from dmg_perception.shapes import pose, ycb_shape
 
@@ -80,7 +80,7 @@ for k in range(args.poses):
         dets = detect_tags(image, camera, size=SIZE, refine=r)
         dt = time.perf_counter() - t0
         if not dets:
-            rows[r].append([dt, np.nan, np.nan, np.nan, np.nan, np.nan, np.nan])
+            rows[r].append([dt] + [np.nan] * 8)
             continue
         T = dets[0].camera_T_tag
         dR = T[:3, :3].T @ true[:3, :3]
@@ -89,8 +89,11 @@ for k in range(args.poses):
             1000 * np.linalg.norm(T[:3, 3] - true[:3, 3]),
             np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))),
         ]
-        for planar in (False, True):
-            G = grasp_from_tag(T, world_T_cam, world_T_H, anchors[r], W, planar)
+        for planar in (False, True, "fit"):
+            if planar == "fit":  # the grip's freedoms fitted to the corners (TagGrasp's default)
+                G = grasp_from_corners(dets[0], camera, world_T_cam, world_T_H, anchors[r], W)[0]
+            else:
+                G = grasp_from_tag(T, world_T_cam, world_T_H, anchors[r], W, planar)
             row += [
                 1000 * max(np.linalg.norm(G.g1 - truth.g1), np.linalg.norm(G.g2 - truth.g2)),
                 np.degrees(2 * np.arccos(min(1.0, abs(float(G.q_wxyz @ truth.q_wxyz))))),
@@ -102,7 +105,7 @@ print(
 )
 print(
     "refine     detect+pose ms p50   found   tag pos mm p50/max   tag ang deg p50/max   "
-    "grasp 6-DoF mm / deg p50 (max)   grasp planar mm / deg p50 (max)"
+    "grasp 6-DoF mm / deg p50 (max)   grasp planar mm / deg p50 (max)   grasp planar fit mm / deg p50 (max)"
 )
 for r in refines:
     a = np.array(rows[r], float)
@@ -112,5 +115,6 @@ for r in refines:
         f"{r:9s}  {1000 * np.median(a[:, 0]):8.1f}            {ok.sum():2d}/{len(a)}   "
         f"{np.median(b[:, 1]):6.2f} / {b[:, 1].max():6.2f}      {np.median(b[:, 2]):5.2f} / {b[:, 2].max():5.2f}       "
         f"{np.median(b[:, 3]):.2f} ({b[:, 3].max():.2f}) / {np.median(b[:, 4]):.2f} ({b[:, 4].max():.2f})     "
-        f"{np.median(b[:, 5]):.2f} ({b[:, 5].max():.2f}) / {np.median(b[:, 6]):.2f} ({b[:, 6].max():.2f})"
+        f"{np.median(b[:, 5]):.2f} ({b[:, 5].max():.2f}) / {np.median(b[:, 6]):.2f} ({b[:, 6].max():.2f})     "
+        f"{np.median(b[:, 7]):.2f} ({b[:, 7].max():.2f}) / {np.median(b[:, 8]):.2f} ({b[:, 8].max():.2f})"
     )

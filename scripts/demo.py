@@ -42,6 +42,7 @@ BAG = ROOT / "bags" / "hammer_right_grasp"
 PERCEPTION = ["-p", "object_class:=hammer", "-p", "completion_period:=0.0001"]
 # The planner parameters of the paper's partial-shape experiments (Sec. V-B).
 PARTIAL = {"le": 0.010, "be": 8.0, "zeta": 0.003, "xi_uncertain": 0.5, "max_it": 300.0}
+CRITERION = "certainty"  # the demo's planning criterion (PlanInHand CRITERION_CERTAINTY)
 TAG_SIZE = 0.020  # [m] the tag on the end of the hammer's head (30 x 34 mm; the camera sees it 22 deg off its normal)
 SUCCESS_P_CM, SUCCESS_O_PCT = 0.3, 3.0  # the desired grasp reached within these (the sim's truth)
 CLOUD_TRIES = 8

@@ -8,12 +8,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 5932000000
     message_count: 316
-    path: exec_bag.mcap
+    path: box_slide_execution.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
   message_count: 316
   relative_file_paths:
-  - exec_bag.mcap
+  - box_slide_execution.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1700000000000000000

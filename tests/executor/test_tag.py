@@ -19,6 +19,7 @@ from dmg_executor.tag import (
     anchor,
     detect_tags,
     find_tag,
+    grasp_from_corners,
     grasp_from_tag,
     refine_edges,
     tag_corners,
@@ -142,6 +143,59 @@ def test_grasp_from_tag_measures_a_small_change_in_the_grip(scene, H0_T_tag, mot
         )
         assert np.linalg.norm(G.g1 - truth.g1) < 0.0015 and np.linalg.norm(G.g2 - truth.g2) < 0.0015, planar
         assert angle_deg(G.q_wxyz, truth.q_wxyz) < 1.5, planar
+    G, rms = grasp_from_corners(
+        det, scene["camera"], scene["world_T_cam"], scene["world_T_H"], H0_T_tag, OPENING
+    )
+    assert np.linalg.norm(G.g1 - truth.g1) < 0.001 and np.linalg.norm(G.g2 - truth.g2) < 0.001
+    assert angle_deg(G.q_wxyz, truth.q_wxyz) < 1.0 and rms < 0.5
+
+
+def test_the_corner_fit_ignores_a_flipped_tag_pose(scene, H0_T_tag):
+    """A small tag's 6-DoF pose can flip its tilt (IPPE's two-fold ambiguity) while its corners are
+    right: the grasp fitted to the corners in the grip's freedoms is unmoved, the pose's own planar
+    part is centimetres off. (Catches a fit that starts only from the pose, or returns it.)"""
+    motion = (0.004, 0.0, 3.0)
+    H_T_mesh = planar_motion(motion[0], motion[1], np.radians(motion[2])) @ H_T_MESH
+    truth = grasp_in_object_frame(H_T_MESH, H_T_mesh, OPENING)
+    det = find_tag(render(scene, H_T_mesh=H_T_mesh, seed=2), scene["camera"], 0, size=SIZE)
+    flipped = det.camera_T_tag.copy()  # tilted 40 degrees about the tag's own x axis
+    flipped[:3, :3] = flipped[:3, :3] @ axis_angle_matrix(np.array([1.0, 0.0, 0.0]), np.radians(40.0))
+    det.camera_T_tag = flipped
+    args = (scene["world_T_cam"], scene["world_T_H"], H0_T_tag, OPENING)
+    posed = grasp_from_tag(flipped, *args, planar=True)
+    assert np.linalg.norm(posed.g1 - truth.g1) > 0.005  # the pose alone is far off
+    G, rms = grasp_from_corners(det, scene["camera"], *args)
+    assert np.linalg.norm(G.g1 - truth.g1) < 0.001 and angle_deg(G.q_wxyz, truth.q_wxyz) < 1.0
+    assert rms < 0.5
+
+
+def test_the_corner_fit_says_how_badly_corners_fit_the_grip():
+    """Corners no planar motion of the anchored tag explains (the tag moved out of the grip's plane)
+    leave a large RMS residual, for the loop to see; corners of a known motion fit to zero."""
+    from dmg_executor.tag import TagDetection
+
+    camera = Pinhole()
+    world_T_cam = pose((0.0, 0.0, 0.0))
+    world_T_H = pose((0.0, 0.0, 1.0))
+    H0_T_tag = pose((0.05, 0.0, 0.0))  # the tag 5 cm along H's x, facing the camera (-z)
+    H0_T_tag[:3, :3] = axis_angle_matrix(np.array([1.0, 0.0, 0.0]), np.pi)
+    K = np.array([[1000.0, 0, 640.0], [0, 1000.0, 360.0], [0, 0, 1]])
+
+    def corners(camera_T_tag):
+        C = camera_T_tag[:3, :3] @ tag_corners(SIZE).T + camera_T_tag[:3, 3:4]
+        return (K[:2, :2] @ (C[:2] / C[2])).T + K[:2, 2]
+
+    moved = planar_motion(0.003, 0.002, np.radians(4.0))  # O_T_H
+    camera_T_tag = np.linalg.solve(world_T_cam, world_T_H @ np.linalg.solve(moved, H0_T_tag))
+    det = TagDetection(0, corners(camera_T_tag), camera_T_tag, 0.0, size=SIZE)
+    G, rms = grasp_from_corners(det, camera, world_T_cam, world_T_H, H0_T_tag, 0.03)
+    truth = grasp_in_object_frame(moved, np.eye(4), 0.03)
+    assert np.linalg.norm(G.g1 - truth.g1) < 1e-6 and rms < 1e-3
+    tilted = camera_T_tag @ pose(
+        (0.0, 0.0, 0.0), axis_angle_matrix(np.array([1.0, 0.0, 0.0]), 0.6)
+    )  # about H x
+    det = TagDetection(0, corners(tilted), tilted, 0.0, size=SIZE)
+    assert grasp_from_corners(det, camera, world_T_cam, world_T_H, H0_T_tag, 0.03)[1] > 1.0
 
 
 def test_bad_input_is_refused_with_a_reason():

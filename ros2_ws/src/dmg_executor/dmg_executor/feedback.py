@@ -31,7 +31,7 @@ import numpy as np
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import ExecutionPlan, Executor, PhasePlan, Robot
 from dmg_executor.push import O_T_tcp, grasp_after
-from dmg_executor.tag import anchor, find_tag, grasp_from_tag
+from dmg_executor.tag import anchor, find_tag, grasp_from_corners, grasp_from_tag
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
 from dmg_planner.geometry import err_o_percent, err_p
@@ -174,7 +174,8 @@ class TagGrasp:
         camera: the colour camera's intrinsics (rectified images).
         world_T_camera: q -> the colour camera's optical frame in the world (forward kinematics).
         tag_id, tag_size: the object's tag (36h11 by default) and the edge of its black square [m].
-        planar: keep only the grip's own freedoms in the measurement (tag.grasp_from_tag).
+        planar: fit only the grip's own freedoms to the tag's corners (tag.grasp_from_corners);
+            False: the corners' 6-DoF pose as it is (tag.grasp_from_tag).
     """
 
     def __init__(
@@ -210,7 +211,10 @@ class TagGrasp:
             raise ExecutorError("the tag has not been anchored: call anchor() at the initial grasp first")
         camera_T_tag, world_T_camera, world_T_H = self._detect(image, q)
         opening = 2 * self.arms.finger(q, self.holder)
-        return grasp_from_tag(camera_T_tag, world_T_camera, world_T_H, self.H0_T_tag, opening, self.planar)
+        if not self.planar:
+            return grasp_from_tag(camera_T_tag, world_T_camera, world_T_H, self.H0_T_tag, opening)
+        G, _ = grasp_from_corners(self.last, self.camera, world_T_camera, world_T_H, self.H0_T_tag, opening)
+        return G
 
 
 @dataclass

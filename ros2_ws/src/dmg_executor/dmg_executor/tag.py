@@ -51,6 +51,7 @@ __all__ = [
     "anchor",
     "detect_tags",
     "find_tag",
+    "grasp_from_corners",
     "grasp_from_tag",
     "refine_edges",
     "tag_corners",
@@ -430,3 +431,54 @@ def grasp_from_tag(
         return grasp_in_object_frame(H0_T_tag, H_T_tag, opening)
     O_T_H = planar_motion(*planar_parts(H0_T_tag @ np.linalg.inv(H_T_tag)))
     return grasp_in_object_frame(O_T_H, np.eye(4), opening)
+
+
+def grasp_from_corners(
+    detection: TagDetection,
+    camera,
+    world_T_camera: np.ndarray,
+    world_T_H: np.ndarray,
+    H0_T_tag: np.ndarray,
+    opening: float,
+    hints: tuple[np.ndarray, ...] = (),
+    distortion=None,
+) -> tuple[Grasp, float]:
+    """The grasp held now, fitted to the tag's corners in the grip's own freedoms: (grasp, RMS px).
+
+    The held object can only turn about the grasp line (H's y) and move in H's x-z plane, so O_T_H =
+    world.planar_motion(vx, vz, angle), three numbers, and the tag's four corners (eight pixel
+    coordinates) must lie where inv(world_T_camera) world_T_H inv(O_T_H) H0_T_tag projects them. The
+    three are fitted to the detected corners by least squares (Levenberg-Marquardt), from the planar
+    part of the corners' own 6-DoF pose (grasp_from_tag's `planar`), from no motion and from the
+    `hints` (O_T_H of grasps the object may be near, e.g. the planned one); the best fit wins. Unlike
+    the 6-DoF pose, the tag's tilt and depth, weakly observed in a small tag (IPPE's two-fold
+    ambiguity), never enter: the grip fixes them.
+    """
+    from scipy.optimize import least_squares
+
+    K, D = _intrinsics(camera, distortion)
+    H0_T_tag = check_pose(H0_T_tag, "H0_T_tag")
+    camera_T_H = np.linalg.solve(
+        check_pose(world_T_camera, "world_T_camera"), check_pose(world_T_H, "world_T_H")
+    )
+    obj = np.c_[tag_corners(detection.size), np.ones(4)].T  # (4, 4) homogeneous, tag frame
+    seen = np.asarray(detection.corners, float).reshape(4, 2)
+    undistort = distortion is not None and np.any(np.asarray(distortion, float) != 0)
+    if undistort:  # residuals on the ideal pinhole image
+        seen = cv2.undistortPoints(seen.reshape(-1, 1, 2), K, D, P=K).reshape(4, 2)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        C = camera_T_H @ np.linalg.solve(planar_motion(*x), H0_T_tag @ obj)  # corners in the camera
+        uv = (K[:2, :2] @ (C[:2] / C[2])).T + K[:2, 2]
+        return (uv - seen).reshape(-1)
+
+    H_T_tag = _H_T_tag(detection.camera_T_tag, world_T_camera, world_T_H)
+    starts = [planar_parts(H0_T_tag @ np.linalg.inv(H_T_tag)), (0.0, 0.0, 0.0)]
+    starts += [planar_parts(check_pose(h, "hint")) for h in hints]
+    best = None
+    for x0 in starts:
+        fit = least_squares(residual, np.asarray(x0, float), method="lm", x_scale=[0.01, 0.01, 0.1])
+        if best is None or fit.cost < best.cost:
+            best = fit
+    rms = float(np.sqrt(np.mean(best.fun.reshape(4, 2) ** 2) * 2))
+    return grasp_in_object_frame(planar_motion(*best.x), np.eye(4), opening), rms
