@@ -17,6 +17,7 @@ same frames give the same outcomes, so settings can be compared frame by frame.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections import Counter
@@ -41,7 +42,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from demo import CRITERION, SUCCESS_O_PCT, SUCCESS_P_CM, TAG_SIZE  # noqa: E402  (the demo's settings)
 
 
-def execute(ex, q0, H_T_mesh, cloud, dmg, first, Gi, Gd, seed: int, closed: bool) -> dict:
+def execute(ex, q0, H_T_mesh, cloud, dmg, first, Gi, Gd, seed: int, closed: bool, loop_settings=None) -> dict:
     """One demo run from a plan: the true hammer held at H_T_mesh, slip seed `seed`."""
     sim = PushSim(ex.arms, ycb_shape("hammer"), q0, H_T_mesh, slip=SlipModel(seed=seed))
     rng = np.random.default_rng(seed)
@@ -61,14 +62,20 @@ def execute(ex, q0, H_T_mesh, cloud, dmg, first, Gi, Gd, seed: int, closed: bool
         tag_errors.append(grasp_errors(G, sim.grasp()))
         return G
 
+    replanning = dataclasses.replace(dmg.params, held_start=True)  # as executor_node asks the planner
+
     def replan(G, D):
-        r = plan(dmg, G, D, CRITERION)
+        kept, dmg.params = dmg.params, replanning
+        try:
+            r = plan(dmg, G, D, CRITERION)
+        finally:
+            dmg.params = kept
         if not r.success:
             raise PlannerError(r.message)
         return r.motions
 
     try:
-        loop = run_closed_loop(ex, sim, first, Gi, Gd, cloud, sense, replan, LoopSettings())
+        loop = run_closed_loop(ex, sim, first, Gi, Gd, cloud, sense, replan, loop_settings or LoopSettings())
     except ExecutorError as e:
         return {"status": "push not planned", "why": str(e)}
     p, o = grasp_errors(sim.grasp(), Gd)
@@ -89,7 +96,20 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--json", action="store_true")
     p.add_argument("--verbose", action="store_true", help="the loop's message per frame")
+    p.add_argument(
+        "--loop",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a LoopSettings field (executor_node's parameter)",
+    )
     a = p.parse_args()
+    try:
+        loop_settings = LoopSettings(
+            **{k: type(getattr(LoopSettings, k))(v) for k, _, v in (x.partition("=") for x in a.loop)}
+        )
+    except (AttributeError, TypeError, ValueError, ExecutorError) as e:
+        p.error(f"--loop: {e}")
     arms = DualArm.from_config()
     ex = Executor(arms)
     q0 = arms.configuration(right=HOLD_ARMS["right"], left=HOLD_ARMS["left"])
@@ -100,7 +120,19 @@ def main() -> None:
         if fr.result is None or not fr.result.success:
             rows.append({"frame": k, "status": "no plan", "why": fr.message})
             continue
-        out = execute(ex, q0, H_T_mesh, fr.cloud, fr.dmg, fr.result.motions, fr.Gi, fr.Gd, k, not a.open_loop)
+        out = execute(
+            ex,
+            q0,
+            H_T_mesh,
+            fr.cloud,
+            fr.dmg,
+            fr.result.motions,
+            fr.Gi,
+            fr.Gd,
+            k,
+            not a.open_loop,
+            loop_settings,
+        )
         rows.append({"frame": k, **out})
         if a.verbose:
             tqdm.write(
@@ -109,7 +141,7 @@ def main() -> None:
     counts = Counter(r["status"] for r in rows)
     held = [r for r in rows if r.get("held")]
     summary = dict(
-        bag=a.bag, frames=len(rows), closed=not a.open_loop, success=counts["success"],
+        bag=a.bag, frames=len(rows), closed=not a.open_loop, loop=a.loop, success=counts["success"],
         statuses=dict(counts), err_p_cm_median=float(np.median([r["err_p_cm"] for r in held])) if held else None,
         err_o_pct_median=float(np.median([r["err_o_pct"] for r in held])) if held else None,
         motions_median=float(np.median([r["motions"] for r in held])) if held else None,

@@ -231,8 +231,8 @@ def test_replans_ask_the_planner_with_the_plans_own_criterion_and_parameters():
             node._replan(goal, GI, GD)
         (request,) = seen
         assert request.object_id == "hammer" and request.criterion == PlanInHand.Request.CRITERION_CERTAINTY
-        assert list(request.parameter_names) == ["zeta", "max_it"]
-        assert list(request.parameter_values) == [0.003, 300.0]
+        assert list(request.parameter_names) == ["zeta", "max_it", "held_start"]  # the goal's, and G is held
+        assert list(request.parameter_values) == [0.003, 300.0, 1.0]
         assert request.cloud.width * request.cloud.height == 0  # the stored graph, no cloud sent
     finally:
         spinner.shutdown()

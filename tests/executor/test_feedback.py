@@ -234,3 +234,51 @@ def test_a_replan_whose_pushes_cannot_be_made_is_dropped_for_the_plan_in_hand(se
     loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, sim.grasp, unreachable, LoopSettings())
     assert loop.replans == 0 and "replans failed" in loop.message, loop.message
     assert loop.motions_done == 2, loop.message  # both motions of the plan in hand ran
+
+
+def test_a_correction_that_cannot_be_pushed_is_asked_again_at_the_depth_held_now(setup):
+    """The desired grasp lies 1.5 mm deeper along the approach axis than the grasp held; a planner
+    stand-in answers any plan that changes the depth with a push between the holding fingers (as the
+    real planner does: a depth change needs a push point beside them), and the real plan otherwise.
+    The loop asks again with the desired grasp at the depth held (LoopSettings.keep_depth_m) and ends
+    within 2.5 mm of the desired grasp; with keep_depth_m 0 it finds no corrective plan and stays
+    about 1 cm off. Catches the fallback missing, or moving the target the wrong way."""
+    ex, shape, _, q0, _, _ = setup
+    dz = 0.0015
+    H_T_mesh = H_T_MESH.copy()
+    H_T_mesh[2, 3] -= dz  # the box 1.5 mm further from the fingertips than in the other tests
+    P, N = shape.sample_surface(8000, rng=0)
+    cloud = ObjectCloud(P @ H_T_mesh[:3, :3].T + H_T_mesh[:3, 3], N @ H_T_mesh[:3, :3].T)
+    dmg = new_dmg(cloud)
+    deep = Grasp([0.02, -0.015, -dz], [0.02, 0.015, -dz], [1, 0, 0, 0])  # on the box's mid-plane
+    half = Grasp([0.01, -0.015, 0], [0.01, 0.015, 0], [1, 0, 0, 0])
+    first = plan(dmg, GI, half, "shortest")
+    assert first.success, first.message
+    real = replanner(dmg)
+
+    def depth_unreachable(G, Gd):
+        asked.append(Gd)
+        if abs(((G.g1 + G.g2) / 2 - (Gd.g1 + Gd.g2) / 2)[2]) > 1e-4:
+            c = (G.g1 + G.g2) / 2
+            return [
+                Motion("translation", finger1=Gd.g1, finger2=Gd.g2, push_point=c, push_direction=[-1.0, 0, 0])
+            ]
+        return real(G, Gd)
+
+    ends = {}
+    for keep in (0.0025, 0.0):
+        asked = []
+        slip = SlipModel(share_min=0.1, share_max=0.1, turn_std=0.0, noise_std_m=0.0, noise_std_rad=0.0)
+        sim = PushSim(ex.arms, shape, q0, H_T_mesh, slip=slip)
+        settings = LoopSettings(keep_depth_m=keep)
+        loop = run_closed_loop(
+            ex, sim, first.motions, GI, deep, cloud, sim.grasp, depth_unreachable, settings
+        )
+        assert sim.held, loop.message
+        ends[keep] = grasp_errors(sim.grasp(), deep)[0]
+        if keep:
+            assert loop.corrections >= 1, loop.message
+            assert any(abs(D.g1[2]) < 1e-4 for D in asked), [D.g1 for D in asked]  # at the depth held
+        else:
+            assert "no corrective plan" in loop.message, loop.message
+    assert ends[0.0025] < 0.0025 and ends[0.0] > 0.008, ends

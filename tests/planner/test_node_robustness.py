@@ -295,6 +295,26 @@ def test_a_grasp_whose_gripper_collides_is_refused_with_the_nearest_free_angle(l
     assert not res.success and "desired grasp's gripper collides" in res.message, res.message
 
 
+def test_a_held_initial_grasp_the_cloud_puts_in_collision_is_trusted_only_with_held_start():
+    """A completed cloud bulges 4.5 mm into where finger 1 is (a reconstruction error beside the pad):
+    the planner refuses that grasp as the initial one, but with held_start (the closed loop's replans:
+    the grasp is measured, the gripper is there) it plans from it; a desired grasp there is still
+    refused. Catches held_start ignored, or applied to the desired grasp too."""
+    box = box_cloud(3000)
+    g = np.array([-0.02, -0.0195, -0.045])  # below the box, beside finger 1
+    bump = g + np.array([[dx, 0.0, dz] for dx in (-0.009, -0.007, -0.005) for dz in (-0.003, 0.0, 0.003)])
+    cloud = type(box)(np.r_[box.points, bump], np.r_[box.normals, np.tile([0.0, -1.0, 0.0], (len(bump), 1))])
+    slid = Grasp(GI.g1 + [0.04, 0, 0], GI.g2 + [0.04, 0, 0], GI.q_wxyz)  # 4 cm along x, away from the bulge
+    dmg = new_dmg(cloud, DMGParams())
+    with pytest.raises(GraspError, match="initial grasp's gripper collides"):
+        plan(dmg, GI, slid)
+    held = new_dmg(cloud, DMGParams(held_start=True))
+    res = plan(held, GI, slid)
+    assert res.success, res.message
+    with pytest.raises(GraspError, match="desired grasp's gripper collides"):
+        plan(held, slid, GI)
+
+
 def test_plan_stops_at_its_budget_and_a_working_copy_leaves_the_original():
     dmg = new_dmg(box_cloud(3000), DMGParams())
     assert plan(dmg, GI, GD).success

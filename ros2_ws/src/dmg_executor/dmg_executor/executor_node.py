@@ -19,7 +19,8 @@ the stored graph is reused, no cloud sent), and a last corrective plan runs whil
 desired grasp (feedback.LoopSettings: `replan_tol_m`, `replan_tol_pct`, `goal_tol_m`,
 `goal_tol_pct`, `max_replans`, `max_corrections`; a measurement more than `outlier_m` off the
 planned grasp is looked at again in a new image, `sense_tries` times in all, and not believed if
-none comes closer). Each detection is published on `~/tag_pose`
+none comes closer; a new plan whose pushes the arms cannot make is asked again with the desired
+grasp at the depth held now, within `keep_depth_m`). Each detection is published on `~/tag_pose`
 (PoseStamped in the camera's frame, as apriltag_ros gives the tag pose). Without a tag in view the
 motions count as planned (open loop), and the result says so.
 
@@ -82,6 +83,7 @@ class ExecutorNode(Node):
             "goal_tol_m": LoopSettings.goal_tol_m, "goal_tol_pct": LoopSettings.goal_tol_pct,
             "max_replans": LoopSettings.max_replans, "max_corrections": LoopSettings.max_corrections,
             "outlier_m": LoopSettings.outlier_m, "sense_tries": LoopSettings.sense_tries,
+            "keep_depth_m": LoopSettings.keep_depth_m,
             "update_from_views": False, "view_topic": "/perception/completed_cloud", "view_wait_s": 5.0,
         }.items():  # fmt: skip
             self.declare_parameter(k, v)
@@ -255,7 +257,7 @@ class ExecutorNode(Node):
         self.views_sent = 0
         settings = LoopSettings(**{k: self.p(k) for k in (
             "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
-            "outlier_m", "sense_tries",
+            "outlier_m", "sense_tries", "keep_depth_m",
         )})  # fmt: skip
         loop = run_closed_loop(
             self.core, _RosRobot(self), motions, Gi, Gd, cloud, sense,
@@ -330,15 +332,16 @@ class ExecutorNode(Node):
 
     def _replan(self, goal, G: Grasp, Gd: Grasp):
         """Motions from G to Gd on the planner's stored graph of the goal's object, with the criterion
-        and parameter overrides the goal's plan was made with (no cloud sent, unless update_from_views
-        sends a new view for the planner to update the graph with)."""
+        and parameter overrides the goal's plan was made with and held_start (G is held: a measured
+        grasp the cloud puts in collision is not refused), no cloud sent, unless update_from_views
+        sends a new view for the planner to update the graph with."""
         if not self.planner.wait_for_service(timeout_sec=10.0):
             raise ExecutorError(f"the planner's {self.p('plan_service')} service is not available")
         request = PlanInHand.Request(object_id=goal.object_id, criterion=goal.criterion)
-        request.parameter_names, request.parameter_values = (
-            list(goal.parameter_names),
-            list(goal.parameter_values),
-        )
+        names, values = list(goal.parameter_names), list(goal.parameter_values)
+        if "held_start" not in names:  # G is held now: the planner trusts the arm where its cloud does not
+            names, values = [*names, "held_start"], [*values, 1.0]
+        request.parameter_names, request.parameter_values = names, values
         request.initial_grasp, request.desired_grasp = grasp_to_msg(G), grasp_to_msg(Gd)
         if self.p("update_from_views"):  # a view taken now, with the arms at rest: the graph updated with it
             now = self.get_clock().now().nanoseconds * 1e-9

@@ -57,6 +57,11 @@ class LoopSettings:
     # than the cloud said (a completed end lies 5 to 9 mm off the true one); at most offset_max
     offset_reach_m: float = 0.015
     offset_max_m: float = 0.02
+    # a replan or correction whose pushes cannot be made (or that finds no path) is asked again with the
+    # desired grasp moved along its approach axis to the depth held now, when that is at most this far
+    # [m] off: a few mm of depth need pushes beside the holding fingers, and the tag measures depth
+    # (its in-plane angle times its lever) least well
+    keep_depth_m: float = 0.0025
 
     def __post_init__(self):
         for name in ("replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct"):
@@ -68,6 +73,8 @@ class LoopSettings:
             raise ExecutorError("outlier_m must be positive and sense_tries at least 1")
         if self.offset_reach_m < 0 or self.offset_max_m < 0:
             raise ExecutorError("offset_reach_m and offset_max_m must be 0 or more (0: not learned)")
+        if self.keep_depth_m < 0:
+            raise ExecutorError("keep_depth_m must be 0 or more (0: the desired grasp's depth always)")
 
 
 @dataclass(frozen=True)
@@ -130,6 +137,39 @@ def onto_cloud(G: Grasp, cloud: ObjectCloud, reach: float = SNAP_REACH) -> Grasp
         best = np.flatnonzero(d <= d.min() + 1e-9)
         moved.append(g + s[best[np.argmin(np.abs(s[best]))]] * u)  # the nearest such place to g
     return Grasp(moved[0], moved[1], G.q_wxyz)
+
+
+def targets(G: Grasp, Gd: Grasp, s: LoopSettings) -> list[Grasp]:
+    """The desired grasps a replan from G asks for, in turn: Gd, then (when G's depth along Gd's
+    approach axis differs from Gd's by at most s.keep_depth_m, and at all) Gd at G's depth."""
+    z = Gd.R[:, 2]
+    dz = float(((G.g1 + G.g2) / 2 - (Gd.g1 + Gd.g2) / 2) @ z)
+    if abs(dz) < 1e-5 or abs(dz) > s.keep_depth_m:
+        return [Gd]
+    return [Gd, Grasp(Gd.g1 + dz * z, Gd.g2 + dz * z, Gd.q_wxyz)]
+
+
+def _replanned(
+    ex: Executor,
+    robot: Robot,
+    replan: Callable[[Grasp, Grasp], list[Motion]],
+    G: Grasp,
+    Gd: Grasp,
+    cloud: ObjectCloud,
+    offset: ContactOffset | None,
+    s: LoopSettings,
+) -> tuple[list[Motion], tuple[ExecutionPlan, Motion] | None]:
+    """(motions, their pushes planned) of the first of `targets` whose plan from G the arms can carry
+    out ([] and None: G is the target). Raises the first target's PlannerError or ExecutorError when
+    none can."""
+    first: Exception | None = None
+    for target in targets(G, Gd, s):
+        try:
+            new = list(replan(G, target))
+            return new, (_pushes(ex, robot, new, G, cloud, offset, s) if new else None)
+        except (PlannerError, ExecutorError) as e:
+            first = first or e
+    raise first
 
 
 def _measure(sense: Callable[[], Grasp], planned: Grasp, s: LoopSettings) -> tuple[Grasp, bool, int]:
@@ -318,9 +358,10 @@ def run_closed_loop(
                 break
             try:
                 snapped = onto_cloud(G, cloud)
-                remaining, stage = list(replan(snapped, Gd)), "correction"
+                remaining, ready = _replanned(ex, robot, replan, snapped, Gd, cloud, offset, s)
+                stage = "correction"
             except (PlannerError, ExecutorError) as e:
-                message = f"no corrective plan from the measured grasp: {e}"
+                message = f"no corrective plan the arms can carry out from the measured grasp: {e}"
                 break
             if not remaining:
                 break
@@ -368,8 +409,7 @@ def run_closed_loop(
         if remaining and measured and off and replans < s.max_replans:
             try:
                 snapped = onto_cloud(G, cloud)
-                new = list(replan(snapped, Gd))
-                ready = _pushes(ex, robot, new, snapped, cloud, offset, s) if new else None  # can be made
+                new, ready = _replanned(ex, robot, replan, snapped, Gd, cloud, offset, s)  # can be made
                 remaining, stage, G = new, "replan", snapped
                 replans += 1
             except (PlannerError, ExecutorError) as e:  # go on with the old plan from the measured grasp

@@ -283,6 +283,10 @@ class Graph:
         for a, r, free, sign in zip(A, R, both, (1, -1), strict=True):
             k = self.angle_bin_raw(a, r, G.R[:, 2])
             Theta = next((m for m in theta_runs(free) if m[k]), None)
+            if Theta is None and not desired and self.params.held_start:  # the gripper is there
+                held = free.copy()
+                held[k] = True
+                Theta = next(m for m in theta_runs(held) if m[k])
             if Theta is None:  # refused: a plan from or to it would start or end in a collision
                 raise GraspError(self._collision_message(free, k, sign, "desired" if desired else "initial"))
             thetas.append(Theta)

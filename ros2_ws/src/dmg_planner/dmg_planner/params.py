@@ -51,6 +51,9 @@ class DMGParams:
     merge_pushes: bool = True  # beyond the paper: consecutive collinear translations become one push
     pusher_reach: bool = True  # beyond the paper: an edge needs a push point some pusher can reach
     shortcut: bool = True  # beyond the paper: M with the fewest motions along the path (shortcut.py)
+    # beyond the paper: the initial grasp is held now (measured, as in the closed loop's replans): where
+    # the cloud blocks the gripper at its own angle, the cloud is wrong there, and that angle counts as free
+    held_start: bool = False
     goal_radius: float = bounded(
         0.0, 0.0, 0.1, "m"
     )  # final approach: radius of edges to a desired node; 0: 1.5 le
