@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 from bench_bag_plans import completed_frames
+from bench_closed_loop import outcome
 from tqdm import tqdm
 
 from dmg_executor.arms import DualArm
@@ -39,7 +40,7 @@ from dmg_planner.planner import plan
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
-from demo import CRITERION, SUCCESS_O_PCT, SUCCESS_P_CM, TAG_SIZE  # noqa: E402  (the demo's settings)
+from demo import CRITERION, TAG_SIZE  # noqa: E402  (the demo's settings)
 
 
 def execute(ex, q0, H_T_mesh, cloud, dmg, first, Gi, Gd, seed: int, closed: bool, loop_settings=None) -> dict:
@@ -78,13 +79,9 @@ def execute(ex, q0, H_T_mesh, cloud, dmg, first, Gi, Gd, seed: int, closed: bool
         loop = run_closed_loop(ex, sim, first, Gi, Gd, cloud, sense, replan, loop_settings or LoopSettings())
     except ExecutorError as e:
         return {"status": "push not planned", "why": str(e)}
-    p, o = grasp_errors(sim.grasp(), Gd)
-    ok = bool(sim.held) and 100 * p <= SUCCESS_P_CM and o <= SUCCESS_O_PCT
-    return dict(
-        status="success" if ok else ("dropped" if not sim.held else "off target"),
-        held=bool(sim.held), err_p_cm=100 * p, err_o_pct=o, motions=loop.motions_done,
-        replans=loop.replans, corrections=loop.corrections, why=loop.message, tag_errors=tag_errors,
-    )  # fmt: skip
+    row = outcome(sim, Gd, loop.replans, loop.motions_done)  # bench_closed_loop's: the demo's 0.3 cm, 3 %
+    status = "success" if row["success"] else ("dropped" if not row["held"] else "off target")
+    return dict(status=status, **row, corrections=loop.corrections, why=loop.message, tag_errors=tag_errors)
 
 
 def main() -> None:

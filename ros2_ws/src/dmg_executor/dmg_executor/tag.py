@@ -440,7 +440,6 @@ def grasp_from_corners(
     world_T_H: np.ndarray,
     H0_T_tag: np.ndarray,
     opening: float,
-    hints: tuple[np.ndarray, ...] = (),
     distortion=None,
 ) -> tuple[Grasp, float]:
     """The grasp held now, fitted to the tag's corners in the grip's own freedoms: (grasp, RMS px).
@@ -449,8 +448,8 @@ def grasp_from_corners(
     world.planar_motion(vx, vz, angle), three numbers, and the tag's four corners (eight pixel
     coordinates) must lie where inv(world_T_camera) world_T_H inv(O_T_H) H0_T_tag projects them. The
     three are fitted to the detected corners by least squares (Levenberg-Marquardt), from the planar
-    part of the corners' own 6-DoF pose (grasp_from_tag's `planar`), from no motion and from the
-    `hints` (O_T_H of grasps the object may be near, e.g. the planned one); the best fit wins. Unlike
+    part of the corners' own 6-DoF pose (grasp_from_tag's `planar`) and from no motion; the better
+    fit wins. Unlike
     the 6-DoF pose, the tag's tilt and depth, weakly observed in a small tag (IPPE's two-fold
     ambiguity), never enter: the grip fixes them.
     """
@@ -474,11 +473,10 @@ def grasp_from_corners(
 
     H_T_tag = _H_T_tag(detection.camera_T_tag, world_T_camera, world_T_H)
     starts = [planar_parts(H0_T_tag @ np.linalg.inv(H_T_tag)), (0.0, 0.0, 0.0)]
-    starts += [planar_parts(check_pose(h, "hint")) for h in hints]
     best = None
     for x0 in starts:
         fit = least_squares(residual, np.asarray(x0, float), method="lm", x_scale=[0.01, 0.01, 0.1])
         if best is None or fit.cost < best.cost:
             best = fit
-    rms = float(np.sqrt(np.mean(best.fun.reshape(4, 2) ** 2) * 2))
+    rms = float(np.sqrt(np.mean(np.sum(best.fun.reshape(4, 2) ** 2, axis=1))))  # as tag_pose's
     return grasp_in_object_frame(planar_motion(*best.x), np.eye(4), opening), rms
