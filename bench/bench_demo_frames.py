@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from bench_bag_plans import completed_frames
 from bench_closed_loop import outcome
+from bench_executor import push_settings
 from tqdm import tqdm
 
 from dmg_executor.arms import DualArm
@@ -100,6 +101,7 @@ def main() -> None:
         metavar="NAME=VALUE",
         help="a LoopSettings field (executor_node's parameter)",
     )
+    p.add_argument("--push", action="append", default=[], metavar="NAME=VALUE", help="a PushSettings field")
     a = p.parse_args()
     try:
         loop_settings = LoopSettings(
@@ -108,7 +110,7 @@ def main() -> None:
     except (AttributeError, TypeError, ValueError, ExecutorError) as e:
         p.error(f"--loop: {e}")
     arms = DualArm.from_config()
-    ex = Executor(arms)
+    ex = Executor(arms, settings=push_settings(p, a.push))
     q0 = arms.configuration(right=HOLD_ARMS["right"], left=HOLD_ARMS["left"])
     H_T_mesh = held_pose(a.grasp_x)
     rows = []

@@ -24,10 +24,10 @@ import numpy as np
 from tqdm import tqdm
 
 from dmg_executor.arms import DualArm
-from dmg_executor.exceptions import PushPlanningError
+from dmg_executor.exceptions import ExecutorError, PushPlanningError
 from dmg_executor.executor import Executor
 from dmg_executor.ik import DualArmIK
-from dmg_executor.push import O_T_tcp
+from dmg_executor.push import O_T_tcp, PushSettings
 from dmg_executor.scenario import push_tasks
 from dmg_executor.sim import HOLD_ARMS, PushSim
 from dmg_executor.trajectory import check_trajectory
@@ -99,6 +99,16 @@ def run_task(ex: Executor, pt, q0, slip, rows: list, push_ms: list, gripper=None
     ))  # fmt: skip
 
 
+def push_settings(ap: argparse.ArgumentParser, pairs: list[str]) -> PushSettings:
+    """PushSettings with the fields of --push NAME=VALUE pairs (of each field's own type)."""
+    try:
+        return PushSettings(
+            **{k: type(getattr(PushSettings, k))(v) for k, _, v in (x.partition("=") for x in pairs)}
+        )
+    except (AttributeError, TypeError, ValueError, ExecutorError) as e:
+        ap.error(f"--push: {e}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", type=int, default=20, help="tasks in all, spread over the objects")
@@ -106,12 +116,13 @@ def main() -> None:
     ap.add_argument("--objects", default="gelatin_box,potted_meat_can,hammer")
     ap.add_argument("--exact", action="store_true", help="zero-noise sim (no slip)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--push", action="append", default=[], metavar="NAME=VALUE", help="a PushSettings field")
     args = ap.parse_args()
     names = args.objects.split(",")
     arms = DualArm.from_config()
     ik = TimedIK(arms)
     ik.times = []
-    ex = Executor(arms, ik=ik)
+    ex = Executor(arms, ik=ik, settings=push_settings(ap, args.push))
     q0 = arms.configuration(right=HOLD_ARMS["right"], left=HOLD_ARMS["left"])
     per = [args.tasks // len(names) + (i < args.tasks % len(names)) for i in range(len(names))]
     tasks = [pt for name, n in zip(names, per, strict=True) for pt in push_tasks(name, n, args.seed)]

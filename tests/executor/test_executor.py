@@ -13,7 +13,7 @@ import pytest
 from dmg_executor.arms import DualArm
 from dmg_executor.exceptions import ExecutorError, PushPlanningError
 from dmg_executor.executor import Executor
-from dmg_executor.push import Phase
+from dmg_executor.push import Phase, PushSettings, translation_push
 from dmg_executor.sim import HOLD_ARMS, PushSim
 from dmg_executor.world import SlipModel
 from dmg_perception.shapes import make_box
@@ -141,3 +141,31 @@ def test_a_push_that_no_try_plans_is_summed_up_in_a_few_reasons():
     assert "1 x contact:" in text and "300 x approach: the hand at target 0" in text
     assert text.endswith("50 more (1 other reasons)")
     assert len(text) < 400
+
+
+def test_a_translations_pad_is_square_to_the_push_where_the_cloud_is_reconstructed(setup):
+    """Bug it catches: the pad laid flat on the cloud's normal at the push point where that normal is
+    a guess. On a completed cloud it is often tens of degrees off the true surface's; here the
+    normals around the push point are tilted 30 degrees about the grasp line and marked
+    reconstructed (certainty f 0.5). A pad turned to them meets the true face with an edge and turns
+    the box by more than a degree as it slides it; square to the push (the paper's fixture; flat
+    where f >= PushSettings.flat_min_f) the box slides 15 mm and does not turn."""
+    ex, shape, cloud, q0 = setup
+    tilt = axis_angle_matrix(np.array([0.0, 1.0, 0.0]), np.radians(30.0))
+    N, f = cloud.normals.copy(), np.ones(len(cloud))
+    near = np.linalg.norm(cloud.points - [BOX[0] / 2, 0.0, 0.0], axis=1) < 0.02
+    N[near], f[near] = N[near] @ tilt.T, 0.5
+    tilted = ObjectCloud(cloud.points, N, f)
+    m = slide(0.015, BOX[0] / 2, -1.0)
+    assert np.allclose(translation_push(0, m, GI, tilted).normal_O, [1.0, 0.0, 0.0])  # square to the push
+    seen = translation_push(0, m, GI, ObjectCloud(cloud.points, N))  # the same normals, certain: flat
+    assert seen.normal_O @ [1.0, 0.0, 0.0] < 0.9
+    turned = {}
+    for flat_min_f in (0.9, 0.0):  # the default; flat everywhere
+        exf = Executor(ex.arms, settings=PushSettings(flat_min_f=flat_min_f))
+        _, sim = run((exf, shape, tilted, q0), [m])
+        G = sim.grasp()
+        turned[flat_min_f] = np.degrees(np.arccos(np.clip(G.R[:, 2] @ GI.R[:, 2], -1.0, 1.0)))
+        if flat_min_f:
+            assert np.allclose(G.g1, GI.g1 + [0.015, 0, 0], atol=5e-4), G.g1
+    assert turned[0.9] < 0.2 and turned[0.0] > 1.0, turned

@@ -19,7 +19,7 @@ from dmg_executor.feedback import (
     view_in_object_frame,
 )
 from dmg_executor.sim import HOLD_ARMS, PushSim, TagView
-from dmg_executor.world import SlipModel
+from dmg_executor.world import SlipModel, planar_motion
 from dmg_perception.shapes import make_box
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
@@ -282,3 +282,31 @@ def test_a_correction_that_cannot_be_pushed_is_asked_again_at_the_depth_held_now
         else:
             assert "no corrective plan" in loop.message, loop.message
     assert ends[0.0025] < 0.0025 and ends[0.0] > 0.008, ends
+
+
+def test_a_rotation_left_in_the_plan_in_hand_turns_to_the_planned_orientation(setup):
+    """Bug it catches: the plan in hand run from the measured grasp with its rotation's planned angle.
+    The box turns 4 degrees about the grasp line after the slide (injected as slip) and no replan can
+    be had, so the loop goes on with its plan: the rotation must turn by 15 - 4 degrees, to the
+    orientation the plan had, and the grasp ends within 1 % of the desired one; with the planned 15
+    degrees it ends 4 degrees (about 2.5 %) past it."""
+    ex, shape, cloud, q0, _, motions = setup
+    turn = np.radians(15.0)
+    rotated = Grasp(GD.g1, GD.g2, [np.cos(turn / 2), 0.0, np.sin(turn / 2), 0.0])
+    sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
+    slipped = []
+
+    def sense():
+        if not slipped:  # after the first motion: the box turns by 4 degrees in the grip
+            slipped.append(True)
+            sim.obj.H_T_mesh = planar_motion(0.0, 0.0, np.radians(4.0)) @ sim.obj.H_T_mesh
+        return sim.grasp()
+
+    def no_path(G, Gd):
+        raise PlannerError("no path (stand-in)")
+
+    plan_in_hand = [*motions, Motion("rotation", angle=turn)]
+    loop = run_closed_loop(ex, sim, plan_in_hand, GI, rotated, cloud, sense, no_path, LoopSettings())
+    assert sim.held and loop.motions_done == len(plan_in_hand), loop.message
+    assert "replans failed" in loop.message, loop.message
+    assert grasp_errors(sim.grasp(), rotated)[1] < 1.0, (grasp_errors(sim.grasp(), rotated), loop.message)

@@ -11,7 +11,8 @@ corrected from there (issue 13).
   by more than a tolerance (measured with the pusher back where it waited at the start, out of the
   camera's view), the planner is asked again from the measured grasp to the desired one
   (`replan`: through the planner service the stored graph is reused, no cloud sent) and the loop
-  goes on with the new motions. The planner plans on its cloud, which a completed shape puts a few
+  goes on with the new motions; without a replan the plan in hand goes on from the measured grasp,
+  its next rotation turned to the orientation the plan had (`retargeted`). The planner plans on its cloud, which a completed shape puts a few
   mm off the true surface: the measured grasp's fingertips are first slid along the grasp line onto
   the cloud (`onto_cloud`), as the planner's own grasps lie on it, and the new plan starts there. At the end, while the measured grasp is off the desired one by more
   than the goal tolerance, a last corrective plan is asked for and executed (at most
@@ -34,7 +35,7 @@ from dmg_executor.push import O_T_tcp, grasp_after
 from dmg_executor.tag import anchor, find_tag, grasp_from_corners, grasp_from_tag
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
-from dmg_planner.geometry import err_o_percent, err_p
+from dmg_planner.geometry import angle_about, err_o_percent, err_p, wrap_pi
 from dmg_planner.grasp import Grasp
 from dmg_planner.motions import Motion
 
@@ -170,6 +171,19 @@ def _replanned(
         except (PlannerError, ExecutorError) as e:
             first = first or e
     raise first
+
+
+def retargeted(motions: list[Motion], planned: Grasp, G: Grasp) -> list[Motion]:
+    """The rest of a plan made from `planned`, as it runs from the grasp G measured instead: its first
+    rotation turns to the orientation the plan had after it (its angle plus G's turn off `planned`
+    about the grasp line). Translations need nothing: they lead to the plan's fingertips from anywhere."""
+    out = list(motions)
+    for i, m in enumerate(out):
+        if m.type == "rotation":
+            off = angle_about(G.line, G.R[:, 2], planned.R[:, 2])  # G's approach to the planned one
+            out[i] = replace(m, angle=float(wrap_pi(m.angle + off)))
+            break
+    return out
 
 
 def _measure(sense: Callable[[], Grasp], planned: Grasp, s: LoopSettings) -> tuple[Grasp, bool, int]:
@@ -412,8 +426,11 @@ def run_closed_loop(
                 new, ready = _replanned(ex, robot, replan, snapped, Gd, cloud, offset, s)  # can be made
                 remaining, stage, G = new, "replan", snapped
                 replans += 1
+                continue
             except (PlannerError, ExecutorError) as e:  # go on with the old plan from the measured grasp
                 replan_failures.append(str(e))
+        if measured:
+            remaining = retargeted(remaining, planned, G)
     e_p, e_o = grasp_errors(G, Gd)
     how = "measured by the tag" if measured else "as planned (no tag in view)"
     summary = (

@@ -74,6 +74,14 @@ class PushSettings:
     lever_max: float = 0.12
     normal_min: float = 0.5  # a rotation's contact normal opposes its push direction at least this well
     rotation_candidates: int = 16  # contacts offered for a rotation, best first (most fail the hand screen)
+    # a translation's pressing face lies flat on the cloud at the push point (against its normal there)
+    # where the cloud's certainty f there is at least flat_min_f, and square to the push direction (the
+    # paper's fixture: the pusher's finger side aligned with the motion) where it is less. A surface
+    # seen or known (f = 1) has the right normal, and
+    # on a face inclined to the push a square pad would touch with its edge and turn the object; the
+    # normal of a reconstructed one (completion's f = 0.5) is often tens of degrees off the true
+    # surface's, and a pad laid on it turned the demo's hammer by up to 12 degrees as it slid it
+    flat_min_f: float = 0.9
     # the gripper's numbers (the YuMi's SmartGripper by default; another robot's: for_robot):
     # the pusher's closed pads' outer faces lie finger_depth from its tcp along +-y [m]; reach: the
     # holding gripper's pusher_can_reach
@@ -99,7 +107,8 @@ class Push:
         type: ROTATION or TRANSLATION.
         contact_O: where the pusher touches the object [m, O].
         direction_O: unit direction the pusher pushes the object in, relative to the holder [O].
-        normal_O: the object's outward normal at the contact, from the cloud [O].
+        normal_O: the outward normal the pressing face meets at the contact [O]: the cloud's normal
+            there, or (translations, PushSettings.flat_min_f) against the push direction.
         distance: how far the object moves in the holder [m] (translations).
         angle: the holder's turn about its grasp line [rad] (rotations).
         before, after: the planned grasps before and after the motion [O].
@@ -160,12 +169,19 @@ def check_reach(index: int, kind: str, c_O: np.ndarray, G: Grasp, reach: Gripper
 def translation_push(
     index: int, m: Motion, G: Grasp, cloud: ObjectCloud | None, s: PushSettings | None = None
 ) -> Push:
-    """The push of a translation: press at the planner's push point along its push direction."""
+    """The push of a translation: press at the planner's push point along its push direction, the
+    pressing face flat on the cloud or square to the push, as the cloud's certainty at the push point
+    says (PushSettings.flat_min_f)."""
+    s = s or PushSettings()
     t = np.asarray(m.finger1, float) - G.g1
     d = unit(np.asarray(m.push_direction, float))
     c = np.asarray(m.push_point, float)
-    check_reach(index, "translation", c, G, (s or PushSettings()).reach)
-    n = cloud.normals[cloud.nearest(c[None])[1][0]] if cloud is not None else -d
+    check_reach(index, "translation", c, G, s.reach)
+    n = -d
+    if cloud is not None:
+        i = cloud.nearest(c[None])[1][0]
+        if cloud.f[i] >= s.flat_min_f:
+            n = cloud.normals[i]
     return Push(index, MotionType.TRANSLATION, c, d, n, float(np.linalg.norm(t)), 0.0, G, grasp_after(G, m))
 
 
