@@ -54,11 +54,11 @@ def load() -> str:
 
 
 def scratch(T, gripper) -> dict:
-    """One task from scratch, the cloud's structures included; its stats (and the graph)."""
+    """One task from scratch, the cloud's structures included; its stats (and the graph and the result)."""
     c0, t0 = time.thread_time(), time.perf_counter()
     dmg = new_dmg(ObjectCloud(T.points, T.normals, T.f), DMGParams(), gripper)
     r = plan(dmg, T.Gi, T.Gd, t0=t0)
-    return dict(r.stats, success=r.success, dmg=dmg, cpu_s=time.thread_time() - c0)
+    return dict(r.stats, success=r.success, dmg=dmg, result=r, cpu_s=time.thread_time() - c0)
 
 
 def row(name: str, runs: list[dict]) -> str:
@@ -73,7 +73,8 @@ def row(name: str, runs: list[dict]) -> str:
     )
 
 
-def warm(args, gripper):
+def benchmark_tasks(args, gripper) -> list[tuple[str, list]]:
+    """(object name, tasks) of the warm benchmark: Table I's objects, then the peer shapes."""
     objects = []
     for name in ("gelatin_box", "potted_meat_can", "hammer"):
         P, N = ycb_shape(name).sample_surface(args.points, rng=args.seed + 1)
@@ -84,6 +85,11 @@ def warm(args, gripper):
             objects.append((f"peer {stl.stem}", make_tasks(P, N, args.peer_n, args.seed, gripper)))
         except RuntimeError:  # no graspable face pair within the gripper's opening
             continue
+    return objects
+
+
+def warm(args, gripper):
+    objects = benchmark_tasks(args, gripper)
     scratch(objects[0][1][0], gripper)  # warm-up: imports, caches, first allocations
     print(load())
     print()
@@ -106,7 +112,7 @@ def warm(args, gripper):
                 t0 = time.perf_counter()
                 again = plan(working_copy(r["dmg"]), T.Gi, T.Gd, t0=t0)
                 replans.append((again.stats["time_s"], again.success, again.stats["expansions"]))
-            r.pop("dmg")
+            r.pop("dmg"), r.pop("result")
         everything += runs
         print(row(name, runs))
     print(row("all", everything))
