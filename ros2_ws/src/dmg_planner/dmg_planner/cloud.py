@@ -173,7 +173,8 @@ class ObjectCloud:
         _, idx = self.tree.query(S[ray, k])
         rel = self.points[idx] - O[ray]
         along = np.sum(rel * D[ray], axis=1)
-        perp = np.linalg.norm(rel - along[:, None] * D[ray], axis=1)
+        x = rel - along[:, None] * D[ray]
+        perp = np.sqrt(np.sum(x * x, axis=1))  # np.linalg.norm(x, axis=1), without its overhead
         ok = (
             (perp < self.hit_radius)
             & (along >= s_min - self.hit_radius)

@@ -98,6 +98,12 @@ def cross3(a, b) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross of the rows of two (m, 3) arrays: the same products and differences, without its overhead."""
+    (a0, a1, a2), (b0, b1, b2) = np.asarray(a, float).T, np.asarray(b, float).T
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=1)
+
+
 def angle_about(a: np.ndarray, r: np.ndarray, z: np.ndarray) -> float:
     """Angle [rad, in [0, 2 pi)] of direction z about axis a, measured from r (right-hand rule)."""
     return float(np.arctan2(z @ cross3(a, r), z @ r) % (2 * np.pi))

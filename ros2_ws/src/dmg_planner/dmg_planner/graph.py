@@ -13,7 +13,7 @@ import numpy as np
 
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import GraspError
-from dmg_planner.geometry import angle_about, cross3, norm3, reference_direction, unit
+from dmg_planner.geometry import angle_about, cross3, cross_rows, norm3, reference_direction, unit
 from dmg_planner.grasp import Grasp
 from dmg_planner.gripper import roll_bins, theta_runs
 from dmg_planner.params import DMGParams
@@ -360,7 +360,7 @@ class Graph:
         A, R = np.array([n.a for n in nodes]), np.array([n.r for n in nodes])
         c = self.cloud.points[np.asarray(pp)[ok]] - np.array([(n.p + n.p_opp) / 2 for n in nodes])
         # at angle theta the approach is z = cos r + sin (a x r) and x = a x z = cos (a x r) - sin r
-        cr, cs = np.sum(c * R, axis=1)[:, None], np.sum(c * np.cross(A, R), axis=1)[:, None]
+        cr, cs = np.sum(c * R, axis=1)[:, None], np.sum(c * cross_rows(A, R), axis=1)[:, None]
         cos, sin = self._cos_sin()
         free = self.gripper.pusher_can_reach_at(cos * cs - sin * cr, cos * cr + sin * cs)  # (starts, angles)
         out[ok] = np.any(free & np.array([n.Theta for n in nodes]), axis=1)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dmg_planner.exceptions import ParameterError
+from dmg_planner.geometry import cross_rows
 
 NOISE_FACTOR = 2.5  # contact tolerance against a cloud's surface noise
 MAX_CONTACT_TOL = 0.006  # never more: the finger pad is 8 mm deep
@@ -121,9 +122,9 @@ class GripperModel:
         |rho sin(alpha)| < palm_width / 2 (alpha = psi - theta - pi), a finger where the point lies
         beside the pad within |rho sin(alpha)| < finger_width / 2; one difference array marks them.
         """
-        m = len(p)
+        m, N = len(p), len(P)
         step = 2 * np.pi / n_theta
-        B = np.concatenate([a, r, np.cross(a, r)])  # (3m, 3): the rows a_i, r_i, (a x r)_i
+        B = np.concatenate([a, r, cross_rows(a, r)])  # (3m, 3): the rows a_i, r_i, (a x r)_i
         Q = B @ P.T  # one matrix product, each row contiguous: (3m, N)
         Q -= np.sum(np.tile(p, (3, 1)) * B, axis=1)[:, None]
         y, u, v = Q[:m], Q[m : 2 * m], Q[2 * m :]  # (m, N) each: coordinates of P - p_i
@@ -134,9 +135,9 @@ class GripperModel:
         palm = (rho > c) & (np.abs(y - w / 2) < self.palm_depth / 2)
         slab = ((y < -eps) & (y > -fd)) | ((y > w + eps) & (y < w + fd))
         finger = slab & (rho <= np.hypot(fl, self.finger_width / 2))
-        row_p, col_p = np.nonzero(palm)
-        row_f, col_f = np.nonzero(finger)
-        rp, rf = np.maximum(rho[row_p, col_p], 1e-12), np.maximum(rho[row_f, col_f], 1e-12)
+        i_p, i_f = np.flatnonzero(palm), np.flatnonzero(finger)  # flat indices row * N + point
+        rho, u, v = rho.ravel(), u.ravel(), v.ravel()
+        rp, rf = np.maximum(rho[i_p], 1e-12), np.maximum(rho[i_f], 1e-12)
         beta = np.concatenate(
             (
                 np.minimum(
@@ -145,11 +146,12 @@ class GripperModel:
                 np.arcsin(np.clip(self.finger_width / 2 / rf, 0, 1)),
             )
         )
-        row, col = np.concatenate((row_p, row_f)), np.concatenate((col_p, col_f))
         free = np.ones((m, n_theta), bool)
         if len(beta) == 0:
             return free
-        centre = np.arctan2(v[row, col], u[row, col]) + np.pi
+        i = np.concatenate((i_p, i_f))
+        row = i // N
+        centre = np.arctan2(v[i], u[i]) + np.pi
         k_lo = np.ceil((centre - beta) / step - 1e-9).astype(np.intp)
         k_hi = np.floor((centre + beta) / step + 1e-9).astype(np.intp)
         keep = k_hi >= k_lo

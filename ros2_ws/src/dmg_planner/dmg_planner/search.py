@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dmg_planner.dmg import LINE_COS, OnlineDMG, TaskNodes, motion_cone_ok
-from dmg_planner.geometry import angle_about, axis_angle_matrix, matrix_to_quat, unit
+from dmg_planner.geometry import angle_about, axis_angle_matrix, cross3, matrix_to_quat, unit
 from dmg_planner.grasp import Grasp
 from dmg_planner.gripper import roll_bins
 from dmg_planner.motions import Motion
@@ -178,7 +178,7 @@ def to_motions(dmg: OnlineDMG, path: Path, Gi: Grasp, Gd: Grasp) -> tuple[list[M
         """Whether a pusher can reach edge k's push point with the gripper's approach z (beyond the paper)."""
         pp = dmg.cloud.points[dmg.edges[(path.nodes[k], path.nodes[k + 1])].pp]
         y = unit(g2 - g1)
-        return dmg.gripper.pusher_can_reach(pp - (g1 + g2) / 2, np.cross(y, z), z)
+        return dmg.gripper.pusher_can_reach(pp - (g1 + g2) / 2, cross3(y, z), z)
 
     def z_at(k: int, theta: float) -> np.ndarray:
         return axis_angle_matrix(nodes[k].a, theta) @ nodes[k].r

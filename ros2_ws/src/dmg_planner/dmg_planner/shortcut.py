@@ -29,7 +29,14 @@ from __future__ import annotations
 import numpy as np
 
 from dmg_planner.dmg import OnlineDMG, motion_cone_ok
-from dmg_planner.geometry import angle_about, axis_angle_matrix, matrix_to_quat, reference_direction, unit
+from dmg_planner.geometry import (
+    angle_about,
+    axis_angle_matrix,
+    cross3,
+    matrix_to_quat,
+    reference_direction,
+    unit,
+)
 from dmg_planner.grasp import Grasp
 from dmg_planner.gripper import theta_runs
 from dmg_planner.motions import Motion
@@ -206,7 +213,7 @@ class _Search:
 
 def _bins(a: np.ndarray, r: np.ndarray, Z: np.ndarray, step: float, n: int) -> np.ndarray:
     """OnlineDMG.angle_bin at every row of Z, at once."""
-    theta = np.arctan2(Z @ np.cross(a, r), Z @ r) % (2 * np.pi)
+    theta = np.arctan2(Z @ cross3(a, r), Z @ r) % (2 * np.pi)
     return np.round(theta / step).astype(int) % n
 
 
