@@ -191,15 +191,17 @@ def roll_bins(mask: np.ndarray, k: int) -> np.ndarray:
 def theta_runs(free: np.ndarray) -> list[np.ndarray]:
     """Split a circular boolean angle set into its disjoint runs (each a bool mask)."""
     n = len(free)
-    if free.all():
+    f = free.tolist()  # a few dozen bins: faster as a list than as numpy calls
+    if all(f):
         return [free.copy()]
-    if not free.any():
-        return []
-    start = int(np.argmin(free))  # a blocked bin: no run wraps past it
-    d = np.diff(np.concatenate(([0], roll_bins(free, (n - start) % n).astype(np.int8), [0])))
-    runs = []
-    for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
-        m = np.zeros(n, bool)
-        m[(np.arange(s0, e0) + start) % n] = True
-        runs.append(m)
+    start = f.index(False)  # a blocked bin: no run wraps past it
+    runs, s0 = [], None
+    for i in range(start + 1, start + n + 1):  # every bin once, ending at the blocked one
+        if f[i % n] and s0 is None:
+            s0 = i
+        elif not f[i % n] and s0 is not None:
+            m = np.zeros(n, bool)
+            m[np.arange(s0, i) % n] = True
+            runs.append(m)
+            s0 = None
     return runs

@@ -70,10 +70,11 @@ class NodeExpansion:
             thetas = dict(zip(ok, free, strict=True))
             certainty = dict(zip(ok, self.cloud.f_at(Pb[ok]).tolist(), strict=True))
         pairs, owner = [], []
+        starts = np.cumsum([0] + [len(D) for _, D, _ in jobs]).tolist()  # each job's first row in Pb
         for k in range(len(Pb)):
             a, D, axis = jobs[owner_job[k]]
             na = self.nodes[a]
-            d = D[k - sum(len(jobs[i][1]) for i in range(owner_job[k]))]
+            d = D[k - starts[owner_job[k]]]
             pb, ab = Pb[k], Ab[k]
             if k in opp and not near(k):
                 made = self.create_nodes(pb, ab, axis, opp[k], thetas.get(k), certainty.get(k))
@@ -91,7 +92,6 @@ class NodeExpansion:
                     owner.append(k)
         joined = self.connect(pairs)
         out = [[[] for _ in range(len(D))] for _, D, _ in jobs]
-        starts = np.cumsum([0] + [len(D) for _, D, _ in jobs])
         for (_, x), k, good in zip(pairs, owner, joined, strict=True):
             if good:
                 j = owner_job[k]
