@@ -377,14 +377,12 @@ class Graph:
         cand = []
         for i, (a, x) in enumerate(pairs):
             na, nx = self.nodes[a], self.nodes[x]
-            if norm3(nx.p - na.p) < 1e-6:
+            t = nx.p - na.p
+            if norm3(t) < 1e-6:
                 continue
             if check_planar:  # (4) in the frames of both components, whose normals must agree
                 Ca, Cx = self.comps[self.find(na.comp)], self.comps[self.find(nx.comp)]
-                if (
-                    abs(Ca.x @ (nx.p - na.p)) >= self.params.zeta
-                    or abs(Cx.x @ (nx.p - na.p)) >= self.params.zeta
-                ):
+                if abs(Ca.x @ t) >= self.params.zeta or abs(Cx.x @ t) >= self.params.zeta:
                     continue
                 if abs(Ca.x @ Cx.x) < NORMAL_COS:
                     continue
