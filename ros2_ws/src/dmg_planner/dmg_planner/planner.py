@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -58,8 +59,14 @@ def new_dmg(
 
 def gripper_for(cloud: ObjectCloud, params: DMGParams) -> GripperModel:
     """The YuMi gripper with its contact tolerance and outlier count fitted to the cloud's noise."""
-    gripper = GripperModel.from_config(palm_margin=params.palm_margin)
-    return gripper.fitted_to(cloud, params.contact_tol, params.f_certain)
+    return _yumi_gripper(params.palm_margin).fitted_to(cloud, params.contact_tol, params.f_certain)
+
+
+@functools.lru_cache(maxsize=8)
+def _yumi_gripper(palm_margin: float) -> GripperModel:
+    """GripperModel.from_config, read once per palm margin (reading the YAML takes 1.4 ms, a few % of a
+    request); fitted_to returns a new gripper, so the one kept here is never changed."""
+    return GripperModel.from_config(palm_margin=palm_margin)
 
 
 def working_copy(dmg: OnlineDMG) -> OnlineDMG:
