@@ -88,7 +88,7 @@ class ObjectCloud:
 
     def _build(self) -> None:
         P = self.points
-        # sliding midpoint, nodes not shrunk to their points: 40 % of the build time, the same answers
+        # sliding midpoint, nodes not shrunk to their points: half a balanced tree's build time, the same answers
         self.tree = cKDTree(P, balanced_tree=False, compact_nodes=False)
         i_sub = np.arange(0, len(P), max(1, len(P) // 2000))
         d, nb = self.tree.query(P[i_sub], k=min(16, len(P)))  # 16 neighbours of 2000 points
