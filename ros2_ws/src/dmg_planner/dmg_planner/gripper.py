@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dmg_planner.exceptions import ParameterError
+from dmg_planner.geometry import cross_rows
 
 NOISE_FACTOR = 2.5  # contact tolerance against a cloud's surface noise
 MAX_CONTACT_TOL = 0.006  # never more: the finger pad is 8 mm deep
@@ -121,9 +122,9 @@ class GripperModel:
         |rho sin(alpha)| < palm_width / 2 (alpha = psi - theta - pi), a finger where the point lies
         beside the pad within |rho sin(alpha)| < finger_width / 2; one difference array marks them.
         """
-        m = len(p)
+        m, N = len(p), len(P)
         step = 2 * np.pi / n_theta
-        B = np.concatenate([a, r, np.cross(a, r)])  # (3m, 3): the rows a_i, r_i, (a x r)_i
+        B = np.concatenate([a, r, cross_rows(a, r)])  # (3m, 3): the rows a_i, r_i, (a x r)_i
         Q = B @ P.T  # one matrix product, each row contiguous: (3m, N)
         Q -= np.sum(np.tile(p, (3, 1)) * B, axis=1)[:, None]
         y, u, v = Q[:m], Q[m : 2 * m], Q[2 * m :]  # (m, N) each: coordinates of P - p_i
@@ -134,9 +135,9 @@ class GripperModel:
         palm = (rho > c) & (np.abs(y - w / 2) < self.palm_depth / 2)
         slab = ((y < -eps) & (y > -fd)) | ((y > w + eps) & (y < w + fd))
         finger = slab & (rho <= np.hypot(fl, self.finger_width / 2))
-        row_p, col_p = np.nonzero(palm)
-        row_f, col_f = np.nonzero(finger)
-        rp, rf = np.maximum(rho[row_p, col_p], 1e-12), np.maximum(rho[row_f, col_f], 1e-12)
+        i_p, i_f = np.flatnonzero(palm), np.flatnonzero(finger)  # flat indices row * N + point
+        rho, u, v = rho.ravel(), u.ravel(), v.ravel()
+        rp, rf = np.maximum(rho[i_p], 1e-12), np.maximum(rho[i_f], 1e-12)
         beta = np.concatenate(
             (
                 np.minimum(
@@ -145,11 +146,12 @@ class GripperModel:
                 np.arcsin(np.clip(self.finger_width / 2 / rf, 0, 1)),
             )
         )
-        row, col = np.concatenate((row_p, row_f)), np.concatenate((col_p, col_f))
         free = np.ones((m, n_theta), bool)
         if len(beta) == 0:
             return free
-        centre = np.arctan2(v[row, col], u[row, col]) + np.pi
+        i = np.concatenate((i_p, i_f))
+        row = i // N
+        centre = np.arctan2(v[i], u[i]) + np.pi
         k_lo = np.ceil((centre - beta) / step - 1e-9).astype(np.intp)
         k_hi = np.floor((centre + beta) / step + 1e-9).astype(np.intp)
         keep = k_hi >= k_lo
@@ -189,15 +191,17 @@ def roll_bins(mask: np.ndarray, k: int) -> np.ndarray:
 def theta_runs(free: np.ndarray) -> list[np.ndarray]:
     """Split a circular boolean angle set into its disjoint runs (each a bool mask)."""
     n = len(free)
-    if free.all():
+    f = free.tolist()  # a few dozen bins: faster as a list than as numpy calls
+    if all(f):
         return [free.copy()]
-    if not free.any():
-        return []
-    start = int(np.argmin(free))  # a blocked bin: no run wraps past it
-    d = np.diff(np.concatenate(([0], roll_bins(free, (n - start) % n).astype(np.int8), [0])))
-    runs = []
-    for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
-        m = np.zeros(n, bool)
-        m[(np.arange(s0, e0) + start) % n] = True
-        runs.append(m)
+    start = f.index(False)  # a blocked bin: no run wraps past it
+    runs, s0 = [], None
+    for i in range(start + 1, start + n + 1):  # every bin once, ending at the blocked one
+        if f[i % n] and s0 is None:
+            s0 = i
+        elif not f[i % n] and s0 is not None:
+            m = np.zeros(n, bool)
+            m[np.arange(s0, i) % n] = True
+            runs.append(m)
+            s0 = None
     return runs
