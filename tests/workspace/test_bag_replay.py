@@ -121,7 +121,8 @@ def replayed() -> Replayed:
 def test_the_bag_is_what_dmg_record_sim_records(tmp_path, capsys):
     """dmg-record-sim's success path, and the bag's provenance: its first 2 frames made again are the
     shipped bag's, message by message (so the truth of HeldObjectSim() is the bag's truth).
-    Planted bugs caught: another default grasp, arm pose or noise seed; a missing or reordered topic."""
+    Planted bugs caught: another default grasp, arm pose or noise seed; a missing or reordered topic.
+    Depth is compared to the millimetre, a few pixels 1 mm apart (the ray casts' rounding per CPU)."""
     out = tmp_path / "again"
     assert record_sim_main(["--out", str(out), "--frames", "2"]) == 0
     assert str(out) in capsys.readouterr().out
@@ -140,7 +141,13 @@ def test_the_bag_is_what_dmg_record_sim_records(tmp_path, capsys):
                 == (mb.encoding, mb.width, mb.height)
                 == ("16UC1", 512, 424)
             )
-            assert bytes(ma.data) == bytes(mb.data)
+            # the same depth to the millimetre but for rounding: Open3D's ray casts differ in the last
+            # bits from one CPU to another, and a few pixels round to the next millimetre
+            da = np.frombuffer(bytes(ma.data), np.uint16).astype(int)
+            db = np.frombuffer(bytes(mb.data), np.uint16).astype(int)
+            off = da != db
+            assert np.all((da > 0) == (db > 0)) and np.abs(da - db).max() <= 1, np.abs(da - db).max()
+            assert off.mean() < 1e-3, f"{off.sum()} of {off.size} pixels differ by 1 mm"
 
 
 @pytest.fixture(scope="module")
