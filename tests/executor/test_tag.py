@@ -196,6 +196,12 @@ def test_the_corner_fit_says_how_badly_corners_fit_the_grip():
     )  # about H x
     det = TagDetection(0, corners(tilted), tilted, 0.0, size=SIZE)
     assert grasp_from_corners(det, camera, world_T_cam, world_T_H, H0_T_tag, 0.03)[1] > 1.0
+    bad = corners(camera_T_tag)
+    bad[2, 0] = np.nan  # a corrupt detection (a bag's, a caller's): a clear error, not scipy's
+    with pytest.raises(ExecutorError, match="finite"):
+        grasp_from_corners(
+            TagDetection(0, bad, camera_T_tag, 0.0, size=SIZE), camera, world_T_cam, world_T_H, H0_T_tag, 0.03
+        )
 
 
 def test_bad_input_is_refused_with_a_reason():

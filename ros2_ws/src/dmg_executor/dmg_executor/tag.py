@@ -462,6 +462,8 @@ def grasp_from_corners(
     )
     obj = np.c_[tag_corners(detection.size), np.ones(4)].T  # (4, 4) homogeneous, tag frame
     seen = np.asarray(detection.corners, float).reshape(4, 2)
+    if not np.all(np.isfinite(seen)):
+        raise TagError(f"the tag's corners must be finite pixel coordinates, got {seen.tolist()}")
     undistort = distortion is not None and np.any(np.asarray(distortion, float) != 0)
     if undistort:  # residuals on the ideal pinhole image
         seen = cv2.undistortPoints(seen.reshape(-1, 1, 2), K, D, P=K).reshape(4, 2)
