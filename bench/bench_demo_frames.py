@@ -26,13 +26,14 @@ from pathlib import Path
 import numpy as np
 from bench_bag_plans import completed_frames
 from bench_closed_loop import outcome
-from bench_executor import push_settings
+from bench_executor import settings_from
 from tqdm import tqdm
 
 from dmg_executor.arms import DualArm
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import Executor
 from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, run_closed_loop
+from dmg_executor.push import PushSettings
 from dmg_executor.sim import HOLD_ARMS, PushSim, TagView
 from dmg_executor.world import SlipModel
 from dmg_perception.shapes import held_pose, ycb_shape
@@ -103,14 +104,9 @@ def main() -> None:
     )
     p.add_argument("--push", action="append", default=[], metavar="NAME=VALUE", help="a PushSettings field")
     a = p.parse_args()
-    try:
-        loop_settings = LoopSettings(
-            **{k: type(getattr(LoopSettings, k))(v) for k, _, v in (x.partition("=") for x in a.loop)}
-        )
-    except (AttributeError, TypeError, ValueError, ExecutorError) as e:
-        p.error(f"--loop: {e}")
+    loop_settings = settings_from(LoopSettings, p, "--loop", a.loop)
     arms = DualArm.from_config()
-    ex = Executor(arms, settings=push_settings(p, a.push))
+    ex = Executor(arms, settings=settings_from(PushSettings, p, "--push", a.push))
     q0 = arms.configuration(right=HOLD_ARMS["right"], left=HOLD_ARMS["left"])
     H_T_mesh = held_pose(a.grasp_x)
     rows = []

@@ -99,14 +99,13 @@ def run_task(ex: Executor, pt, q0, slip, rows: list, push_ms: list, gripper=None
     ))  # fmt: skip
 
 
-def push_settings(ap: argparse.ArgumentParser, pairs: list[str]) -> PushSettings:
-    """PushSettings with the fields of --push NAME=VALUE pairs (of each field's own type)."""
+def settings_from(cls, ap: argparse.ArgumentParser, flag: str, pairs: list[str]):
+    """cls (a settings dataclass: PushSettings, LoopSettings) with the fields of `flag` NAME=VALUE
+    pairs, each of its field's own type; a bad name or value is the parser's error."""
     try:
-        return PushSettings(
-            **{k: type(getattr(PushSettings, k))(v) for k, _, v in (x.partition("=") for x in pairs)}
-        )
+        return cls(**{k: type(getattr(cls, k))(v) for k, _, v in (x.partition("=") for x in pairs)})
     except (AttributeError, TypeError, ValueError, ExecutorError) as e:
-        ap.error(f"--push: {e}")
+        ap.error(f"{flag}: {e}")
 
 
 def main() -> None:
@@ -122,7 +121,7 @@ def main() -> None:
     arms = DualArm.from_config()
     ik = TimedIK(arms)
     ik.times = []
-    ex = Executor(arms, ik=ik, settings=push_settings(ap, args.push))
+    ex = Executor(arms, ik=ik, settings=settings_from(PushSettings, ap, "--push", args.push))
     q0 = arms.configuration(right=HOLD_ARMS["right"], left=HOLD_ARMS["left"])
     per = [args.tasks // len(names) + (i < args.tasks % len(names)) for i in range(len(names))]
     tasks = [pt for name, n in zip(names, per, strict=True) for pt in push_tasks(name, n, args.seed)]

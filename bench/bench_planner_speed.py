@@ -112,7 +112,7 @@ def warm(args, gripper):
                 t0 = time.perf_counter()
                 again = plan(working_copy(r["dmg"]), T.Gi, T.Gd, t0=t0)
                 replans.append((again.stats["time_s"], again.success, again.stats["expansions"]))
-            r.pop("dmg"), r.pop("result")
+            del r["dmg"], r["result"]
         everything += runs
         print(row(name, runs))
     print(row("all", everything))
