@@ -30,11 +30,17 @@ class BagPlayer(Node):
         self.count = sum(summary[t][1] for t in self.topics)
         self.pubs = {t: self.create_publisher(message_class(ty), t, 10) for t, ty in self.topics.items()}
 
-    def wait_for_subscribers(self, timeout: float) -> bool:
-        """Wait until every topic has a subscriber (or timeout); True if they all have one."""
+    def wait_for_subscribers(self, timeout: float, settle: float = 1.0) -> bool:
+        """Wait until every topic has a subscriber (or timeout), then settle seconds more; True if they all have one.
+
+        Discovery is two-sided: a publisher may count a subscription before that subscription has matched the
+        publisher, and what is published in between is lost to it (a node's first camera_info, say). The settle
+        time lets the subscribers' side catch up, as `ros2 bag play --delay` does.
+        """
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if all(p.get_subscription_count() > 0 for p in self.pubs.values()):
+                time.sleep(settle)
                 return True
             time.sleep(0.05)
         return False
@@ -72,7 +78,15 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=0.0,
         metavar="S",
-        help="first wait up to S seconds until every topic has a subscriber",
+        help="first wait up to S seconds until every topic has a subscriber (then --settle seconds more)",
+    )
+    ap.add_argument(
+        "--settle",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="with --wait-subscribers: seconds to wait once every topic has a subscriber, for the subscribers "
+        "to match the player too (default 1)",
     )
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args, ros_args = ap.parse_known_args(argv)
@@ -80,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     player = None
     try:
         player = BagPlayer(args.bag, args.rate, args.topics)
-        if args.wait_subscribers > 0 and not player.wait_for_subscribers(args.wait_subscribers):
+        if args.wait_subscribers > 0 and not player.wait_for_subscribers(args.wait_subscribers, args.settle):
             print(
                 f"dmg-play-bag: not every topic had a subscriber after {args.wait_subscribers} s; playing anyway",
                 file=sys.stderr,
