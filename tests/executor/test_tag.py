@@ -12,7 +12,7 @@ import pytest
 from tag_scene import H_T_MESH, OPENING, SIZE, make_scene
 
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
-from dmg_executor.rgb import render_rgb
+from dmg_executor.rgb import place_tag, render_rgb
 from dmg_executor.tag import (
     Tag,
     TagError,
@@ -75,6 +75,24 @@ def test_detected_corners_follow_the_printed_tag(scene):
     rough = detect_tags(image, cam, size=SIZE, refine="none")[0].corners  # OpenCV's quad: ~0.5 px off
     refined = refine_edges(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), rough, 8)
     assert np.abs(refined - truth).max() < np.abs(rough - truth).max() / 3
+
+
+def test_a_small_tag_far_away_is_found(scene):
+    """A 16 mm tag at 1.3 m, 13 px a side in the 1920 x 1080 image, is detected where it is printed
+    (the demo's 20 mm tag on the hammer's head turned away from the camera is that small). Planted bug
+    caught: OpenCV's default minimum (a perimeter of 3 % of the image's width, 14.4 px a side)."""
+    size, cam = 0.016, scene["camera"]
+    toward = np.linalg.solve(scene["world_T_H"] @ H_T_MESH, np.r_[scene["world_T_cam"][:3, 3], 1.0])[:3]
+    tag = Tag(0, size, place_tag(scene["mesh"], toward, size))
+    objects = [(scene["mesh"], scene["world_T_H"] @ H_T_MESH, tag)]
+    image = render_rgb(
+        cam, np.linalg.inv(scene["world_T_cam"]), scene["shapes"], objects, rng=np.random.default_rng(0)
+    )
+    camera_T_tag = np.linalg.inv(scene["world_T_cam"]) @ scene["world_T_H"] @ H_T_MESH @ tag.mesh_T_tag
+    truth = cam.project(tag_corners(size) @ camera_T_tag[:3, :3].T + camera_T_tag[:3, 3])
+    det = find_tag(image, cam, 0, size=size)
+    assert np.linalg.norm(det.corners[0] - det.corners[1]) < 14.4  # [px] below OpenCV's default
+    assert np.abs(det.corners - truth).max() < 0.5  # [px]
 
 
 def test_a_wrong_id_is_ignored(scene):

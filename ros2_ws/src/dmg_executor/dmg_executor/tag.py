@@ -79,6 +79,11 @@ DEFAULT_REFINE = "edges"
 APRILTAG_OFFSET = 0.5
 EDGE_ITERATIONS, EDGE_TOLERANCE = 20, 0.002  # [px] refine_edges stops when no corner moves more
 ENCODINGS = ("rgb8", "bgr8", "mono8")
+# The smallest tag looked for: its black square's side in the image [px]. OpenCV's default minimum is
+# relative (a perimeter of 3 % of the image's larger side: 14.4 px a side at 1920 x 1080), which drops
+# the demo's 20 mm tag on the hammer's head at 1.2 m (17.7 px facing the camera, 12 to 16 px turned
+# 35 to 60 degrees). 8 px is one pixel per cell of a 36h11 square, below which no code can be read.
+MIN_SIDE_PX = 8.0
 
 
 class TagError(ExecutorError, ValueError):
@@ -226,9 +231,10 @@ def _gray(image, encoding: str) -> np.ndarray:
 
 
 @lru_cache(maxsize=16)
-def _detector(family: str, refine: str) -> cv2.aruco.ArucoDetector:
+def _detector(family: str, refine: str, min_perimeter_rate: float) -> cv2.aruco.ArucoDetector:
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = REFINEMENTS[refine]
+    params.minMarkerPerimeterRate = min_perimeter_rate  # relative to the image's larger side
     return cv2.aruco.ArucoDetector(_family(family), params)
 
 
@@ -354,7 +360,8 @@ def detect_tags(
     size = _positive(size, "tag size")
     _intrinsics(camera, distortion)  # bad intrinsics are refused even when no tag is seen
     gray = _gray(image, encoding)
-    corners, found, _ = _detector(family, refine).detectMarkers(gray)
+    min_rate = min(0.03, 4 * MIN_SIDE_PX / max(gray.shape))  # (OpenCV's 3 % where that is smaller)
+    corners, found, _ = _detector(family, refine, min_rate).detectMarkers(gray)
     keep = None if ids is None else {int(i) for i in np.atleast_1d(ids)}
     out = []
     cells = _family(family).markerSize + 2
