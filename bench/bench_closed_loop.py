@@ -27,12 +27,11 @@ from tqdm import tqdm
 from dmg_executor.arms import DualArm
 from dmg_executor.exceptions import ExecutorError, PushPlanningError, TagNotVisible
 from dmg_executor.executor import Executor
-from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, run_closed_loop
+from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, replanner, run_closed_loop
 from dmg_executor.scenario import push_tasks
 from dmg_executor.sim import HOLD_ARMS, PushSim, TagView
 from dmg_executor.tag import TagError
 from dmg_executor.world import SlipModel, WorldError
-from dmg_planner.exceptions import PlannerError
 from dmg_planner.planner import new_dmg, plan
 
 TARGET_P_CM, TARGET_O_PCT = 0.3, 3.0
@@ -84,14 +83,8 @@ def run_task(ex, pt, q0, slip_seed, args) -> dict:
             t_sense.append(time.perf_counter() - t1)
             row.setdefault("render_s", []).append(t1 - t0)
 
-    def replan(G, Gd):
-        r = plan(dmg, G, Gd, "shortest")  # the same graph, reused and grown
-        if not r.success:
-            raise PlannerError(r.message)
-        return r.motions
-
     try:
-        loop = run_closed_loop(ex, sim, res.motions, T.Gi, T.Gd, cloud, sense, replan, LoopSettings())
+        loop = run_closed_loop(ex, sim, res.motions, T.Gi, T.Gd, cloud, sense, replanner(dmg), LoopSettings())
     except ExecutorError as e:
         return {**row, "status": "closed loop failed", "why": str(e)[:80]}
     tag_p, tag_o = grasp_errors(loop.reached, T.Gd)

@@ -17,7 +17,6 @@ same frames give the same outcomes, so settings can be compared frame by frame.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from collections import Counter
@@ -32,13 +31,11 @@ from tqdm import tqdm
 from dmg_executor.arms import DualArm
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import Executor
-from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, run_closed_loop
+from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, replanner, run_closed_loop
 from dmg_executor.push import PushSettings
 from dmg_executor.sim import HOLD_ARMS, PushSim, TagView
 from dmg_executor.world import SlipModel
 from dmg_perception.shapes import held_pose, ycb_shape
-from dmg_planner.exceptions import PlannerError
-from dmg_planner.planner import plan
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -65,20 +62,10 @@ def execute(ex, q0, H_T_mesh, cloud, dmg, first, Gi, Gd, seed: int, closed: bool
         tag_errors.append(grasp_errors(G, sim.grasp()))
         return G
 
-    replanning = dataclasses.replace(dmg.params, held_start=True)  # as executor_node asks the planner
-
-    def replan(G, D):
-        kept, dmg.params = dmg.params, replanning
-        try:
-            r = plan(dmg, G, D, CRITERION)
-        finally:
-            dmg.params = kept
-        if not r.success:
-            raise PlannerError(r.message)
-        return r.motions
-
     try:
-        loop = run_closed_loop(ex, sim, first, Gi, Gd, cloud, sense, replan, loop_settings or LoopSettings())
+        loop = run_closed_loop(
+            ex, sim, first, Gi, Gd, cloud, sense, replanner(dmg, CRITERION), loop_settings or LoopSettings()
+        )
     except ExecutorError as e:
         return {"status": "push not planned", "why": str(e)}
     row = outcome(sim, Gd, loop.replans, loop.motions_done)  # bench_closed_loop's: the demo's 0.3 cm, 3 %

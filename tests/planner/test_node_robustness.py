@@ -315,6 +315,26 @@ def test_a_held_initial_grasp_the_cloud_puts_in_collision_is_trusted_only_with_h
         plan(held, slid, GI)
 
 
+def test_the_closed_loops_in_process_replanner_trusts_the_held_grasp_and_restores_the_graphs_params():
+    """feedback.replanner (the benches' closed loop) asks as executor_node does: from the bulged cloud's
+    grasp it plans (held_start) where plain plan() refuses, and dmg keeps its own params for later
+    requests. Catches a replanner without held_start (the closed-loop bench's can 7: its measured grasp
+    refused) or one that leaves held_start set on the graph."""
+    from dmg_executor.feedback import replanner
+
+    box = box_cloud(3000)
+    g = np.array([-0.02, -0.0195, -0.045])
+    bump = g + np.array([[dx, 0.0, dz] for dx in (-0.009, -0.007, -0.005) for dz in (-0.003, 0.0, 0.003)])
+    cloud = type(box)(np.r_[box.points, bump], np.r_[box.normals, np.tile([0.0, -1.0, 0.0], (len(bump), 1))])
+    slid = Grasp(GI.g1 + [0.04, 0, 0], GI.g2 + [0.04, 0, 0], GI.q_wxyz)
+    dmg = new_dmg(cloud, DMGParams())
+    motions = replanner(dmg)(GI, slid)
+    assert motions and motions[0].type == "translation"
+    assert dmg.params.held_start is False
+    with pytest.raises(GraspError, match="initial grasp's gripper collides"):
+        plan(dmg, GI, slid)
+
+
 def test_plan_stops_at_its_budget_and_a_working_copy_leaves_the_original():
     dmg = new_dmg(box_cloud(3000), DMGParams())
     assert plan(dmg, GI, GD).success

@@ -215,6 +215,27 @@ def view_in_object_frame(
     return P_O, None if N_H is None else np.asarray(N_H, float) @ T[:3, :3].T
 
 
+def replanner(dmg, criterion: str = "shortest") -> Callable[[Grasp, Grasp], list[Motion]]:
+    """replan(G, Gd) -> M for run_closed_loop, in process: dmg's graph reused and grown, with held_start
+    as executor_node asks planner_node (G is held now: where the cloud blocks the gripper at its own
+    angle, the cloud is wrong there). PlannerError when no plan is found."""
+    from dmg_planner.planner import plan
+
+    replanning = replace(dmg.params, held_start=True)
+
+    def replan(G: Grasp, Gd: Grasp) -> list[Motion]:
+        kept, dmg.params = dmg.params, replanning
+        try:
+            r = plan(dmg, G, Gd, criterion)
+        finally:
+            dmg.params = kept
+        if not r.success:
+            raise PlannerError(r.message)
+        return r.motions
+
+    return replan
+
+
 def grasp_errors(G: Grasp, ref: Grasp) -> tuple[float, float]:
     """(err_p [m], err_o [%]) of G against ref (FACTS.md's definitions)."""
     return err_p(G.g1, G.g2, ref.g1, ref.g2), err_o_percent(G.q_wxyz, ref.q_wxyz)
