@@ -15,10 +15,14 @@ from dmg_executor.feedback import (
     TagGrasp,
     grasp_errors,
     onto_cloud,
+    replanner,
     run_closed_loop,
     view_in_object_frame,
 )
+from dmg_executor.push import O_T_tcp
+from dmg_executor.scenario import push_tasks
 from dmg_executor.sim import HOLD_ARMS, PushSim, TagView
+from dmg_executor.tag import find_tag
 from dmg_executor.world import SlipModel, planar_motion
 from dmg_perception.shapes import make_box
 from dmg_planner.cloud import ObjectCloud
@@ -48,16 +52,6 @@ def setup():
     first = plan(dmg, GI, GD, "shortest")
     assert first.success, first.message
     return Executor(arms), shape, cloud, q0, dmg, first.motions
-
-
-def replanner(dmg):
-    def replan(G, Gd):
-        r = plan(dmg, G, Gd, "shortest")  # the same graph, reused
-        if not r.success:
-            raise PlannerError(r.message)
-        return r.motions
-
-    return replan
 
 
 def test_closed_loop_corrects_a_slip_that_open_loop_leaves(setup):
@@ -310,3 +304,26 @@ def test_a_rotation_left_in_the_plan_in_hand_turns_to_the_planned_orientation(se
     assert sim.held and loop.motions_done == len(plan_in_hand), loop.message
     assert "replans failed" in loop.message, loop.message
     assert grasp_errors(sim.grasp(), rotated)[1] < 1.0, (grasp_errors(sim.grasp(), rotated), loop.message)
+
+
+def test_the_tag_is_glued_clear_of_the_fingers_at_the_desired_grasp():
+    """TagView(clear_of=[Gd]) keeps the tag out from under the holding fingers at the desired grasp: with
+    the box (the closed-loop bench's task 1) slid to Gd, the tag is seen; glued where the camera sees it
+    at the start only, a finger covers it there. Catches clear_of ignored or the fingers put at the
+    grasp held now instead of Gd."""
+    arms = DualArm.from_config()
+    q0 = arms.configuration(right=HOLD_ARMS["right"], left=HOLD_ARMS["left"])
+    pt = push_tasks("gelatin_box", 7, 0)[1]
+    seen = []
+    for clear in ([], [pt.task.Gd]):
+        sim = PushSim(arms, pt.shape, q0, pt.H_T_mesh, slip=SlipModel.exact())
+        view = TagView(sim, clear_of=clear)
+        G0 = sim.grasp()
+        sim.obj.H_T_mesh = np.linalg.solve(O_T_tcp(pt.task.Gd), O_T_tcp(G0) @ sim.obj.H_T_mesh)  # at Gd
+        np.testing.assert_allclose(sim.grasp().g1, pt.task.Gd.g1, atol=1e-9)
+        try:
+            find_tag(view.image(np.random.default_rng(0)), view.camera, 0, size=view.tag.size)
+            seen.append(True)
+        except TagNotVisible:
+            seen.append(False)
+    assert seen == [False, True]

@@ -261,9 +261,14 @@ class TagView:
         scale: float = 1.0,
         blur: float = 0.0,
         with_tag: bool = True,
+        clear_of=(),
     ):
         """Raises TagError when no face the camera sees has room for the tag (with_tag False: the
-        object is rendered without one)."""
+        object is rendered without one).
+
+        clear_of: grasps (the planner's object frame; the task's desired grasp, say) whose holding
+        fingers must not cover the tag either, as a user glues it clear of where the fingers will go.
+        """
         from dmg_executor import rgb
         from dmg_executor.tag import Tag
 
@@ -273,7 +278,7 @@ class TagView:
         self.camera = rgb.color_camera(scale=scale)
         world_T_mesh = sim.world_T_mesh()
         cam = np.linalg.inv(world_T_mesh) @ self.world_T_camera()
-        occluders = rgb.robot_occluders(self.shapes(), world_T_mesh)
+        occluders = rgb.robot_occluders(self.shapes() + self.fingers_at(clear_of), world_T_mesh)
         self.tag = None
         if with_tag:
             mesh_T_tag = rgb.place_tag(
@@ -289,6 +294,25 @@ class TagView:
 
     def shapes(self):
         return yd.link_shapes(self.model, self.collision_model, self.sim.q, skip_links=yd.CAMERA_LINKS)
+
+    def fingers_at(self, grasps) -> list:
+        """The holding fingers' shapes (world frame) where they would be at each grasp, the object
+        staying where it is now (at the opening held now)."""
+        from dataclasses import replace
+
+        from dmg_executor.push import O_T_tcp
+
+        holder = self.sim.holder
+        joints = {self.model.getJointId(n) for n in self.sim.arms.arm(holder).finger_joints}
+        names = {g.name for g in self.collision_model.geometryObjects if g.parentJoint in joints}
+        fingers = [s for s in self.shapes() if s.name in names]
+        world_T_H = self.sim.arms.tcp_pose(self.sim.q, holder)
+        O_T_H = O_T_tcp(self.sim.grasp())
+        out = []
+        for G in grasps:
+            move = world_T_H @ np.linalg.solve(O_T_H, O_T_tcp(G)) @ np.linalg.inv(world_T_H)
+            out += [replace(f, world_T_shape=move @ f.world_T_shape) for f in fingers]
+        return out
 
     def image(self, rng: np.random.Generator | None = None) -> np.ndarray:
         """An rgb8 image (H, W, 3) of the scene now, with image noise (and Gaussian blur of `blur` px)."""
