@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import open3d as o3d
 import pytest
 
 import yumi_description as yd
@@ -100,14 +101,17 @@ def test_perception_on_the_recorded_depth_segments_the_held_box(records):
     q = robot.configuration(list(js.name), list(js.position))
     world_T_camera, world_T_gripper, shapes = robot.poses(q)
     raw = np.frombuffer(bytes(msg.data), np.uint16).reshape(msg.height, msg.width)
-    r = process_frame(
-        raw, "16UC1", camera, world_T_camera, world_T_gripper, shapes, SelfFilter(camera), Segmenter()
-    )
-    assert r.Pv is not None and len(r.Pv) > 200, r.message
+    sizes = []
+    for seed in range(20):  # RANSAC's draws: the table, not the box's top face, under every seed
+        o3d.utility.random.seed(seed)
+        r = process_frame(
+            raw, "16UC1", camera, world_T_camera, world_T_gripper, shapes, SelfFilter(camera), Segmenter()
+        )
+        sizes.append(0 if r.Pv is None else len(r.Pv))
+    assert min(sizes) > 200, sizes
     H_T_mesh = pose_from_msg(at_or_before(records, "/sim/truth/object_pose", image.t_ns))
     assert np.linalg.norm(H_T_mesh[:3, 3] - H_T_BOX[:3, 3]) > 0.005  # pushed since the start
     mesh = make_box(*BOX).mesh()
-    import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))

@@ -34,6 +34,11 @@ class Segmenter:
     radius: float = 0.30  # m around the grasp centre (the longest objects are ~0.34 m)
     plane_distance: float = 0.006  # m, RANSAC inlier distance of the table plane
     plane_min_points: int = 300
+    # RANSAC draws for the table plane, all of them: with 200 and Open3D's early stop (probability
+    # 0.9999) it took the held box's top face for the table under 2 of 20 random seeds on the recorded
+    # execution's last frame, and dropped the box (test_execution_bag); 1000 found the table under
+    # every seed, 5 ms for 700 points
+    plane_iterations: int = 1000
     up_tolerance_deg: float = 25.0
     plane_clearance: float = 0.015  # a plane closer than this to the grasp centre is the object, not a table
     cluster_eps: float = 0.012  # m, DBSCAN neighbourhood
@@ -64,7 +69,9 @@ class Segmenter:
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P[idx]))
         removed = 0
         if len(idx) >= self.plane_min_points:
-            (a, b, c, d), inliers = pcd.segment_plane(self.plane_distance, 3, 200, probability=0.9999)
+            (a, b, c, d), inliers = pcd.segment_plane(
+                self.plane_distance, 3, self.plane_iterations, probability=1.0
+            )
             n = np.array([a, b, c])
             clearance = abs(d) / np.linalg.norm(n)  # distance of the grasp centre (origin) to the plane
             faces_up = abs(n @ up) / np.linalg.norm(n) > np.cos(np.deg2rad(self.up_tolerance_deg))
