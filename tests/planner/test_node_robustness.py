@@ -295,16 +295,22 @@ def test_a_grasp_whose_gripper_collides_is_refused_with_the_nearest_free_angle(l
     assert not res.success and "desired grasp's gripper collides" in res.message, res.message
 
 
+def bulged_box():
+    """A box cloud bulging 4.5 mm into where finger 1 is at GI (a reconstruction error beside the pad),
+    and GI slid 4 cm along x, away from the bulge."""
+    box = box_cloud(3000)
+    g = np.array([-0.02, -0.0195, -0.045])  # below the box, beside finger 1
+    bump = g + np.array([[dx, 0.0, dz] for dx in (-0.009, -0.007, -0.005) for dz in (-0.003, 0.0, 0.003)])
+    cloud = type(box)(np.r_[box.points, bump], np.r_[box.normals, np.tile([0.0, -1.0, 0.0], (len(bump), 1))])
+    return cloud, Grasp(GI.g1 + [0.04, 0, 0], GI.g2 + [0.04, 0, 0], GI.q_wxyz)
+
+
 def test_a_held_initial_grasp_the_cloud_puts_in_collision_is_trusted_only_with_held_start():
     """A completed cloud bulges 4.5 mm into where finger 1 is (a reconstruction error beside the pad):
     the planner refuses that grasp as the initial one, but with held_start (the closed loop's replans:
     the grasp is measured, the gripper is there) it plans from it; a desired grasp there is still
     refused. Catches held_start ignored, or applied to the desired grasp too."""
-    box = box_cloud(3000)
-    g = np.array([-0.02, -0.0195, -0.045])  # below the box, beside finger 1
-    bump = g + np.array([[dx, 0.0, dz] for dx in (-0.009, -0.007, -0.005) for dz in (-0.003, 0.0, 0.003)])
-    cloud = type(box)(np.r_[box.points, bump], np.r_[box.normals, np.tile([0.0, -1.0, 0.0], (len(bump), 1))])
-    slid = Grasp(GI.g1 + [0.04, 0, 0], GI.g2 + [0.04, 0, 0], GI.q_wxyz)  # 4 cm along x, away from the bulge
+    cloud, slid = bulged_box()
     dmg = new_dmg(cloud, DMGParams())
     with pytest.raises(GraspError, match="initial grasp's gripper collides"):
         plan(dmg, GI, slid)
@@ -322,11 +328,7 @@ def test_the_closed_loops_in_process_replanner_trusts_the_held_grasp_and_restore
     refused) or one that leaves held_start set on the graph."""
     from dmg_executor.feedback import replanner
 
-    box = box_cloud(3000)
-    g = np.array([-0.02, -0.0195, -0.045])
-    bump = g + np.array([[dx, 0.0, dz] for dx in (-0.009, -0.007, -0.005) for dz in (-0.003, 0.0, 0.003)])
-    cloud = type(box)(np.r_[box.points, bump], np.r_[box.normals, np.tile([0.0, -1.0, 0.0], (len(bump), 1))])
-    slid = Grasp(GI.g1 + [0.04, 0, 0], GI.g2 + [0.04, 0, 0], GI.q_wxyz)
+    cloud, slid = bulged_box()
     dmg = new_dmg(cloud, DMGParams())
     motions = replanner(dmg)(GI, slid)
     assert motions and motions[0].type == "translation"

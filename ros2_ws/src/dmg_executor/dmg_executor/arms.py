@@ -226,6 +226,11 @@ class DualArm:
         self.arm(side)
         return self.robot.grippers[side]
 
+    def finger_pads(self, side: str) -> tuple[str, ...]:
+        """Names of the collision geometry objects on one gripper's two fingers (its finger pads)."""
+        finger_joints = {self.model.getJointId(name) for name in self.arm(side).finger_joints}
+        return tuple(g.name for g in self.collision_model.geometryObjects if g.parentJoint in finger_joints)
+
     def closed_opening(self, side: str) -> float:
         """Distance between one gripper's pads at zero finger travel [m] (0 on the YuMi)."""
         return float(self.gripper(side).get("closed_opening", 0.0))

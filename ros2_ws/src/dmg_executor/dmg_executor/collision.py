@@ -110,11 +110,8 @@ class SceneChecker:
             self.geom_model.addCollisionPair(pin.CollisionPair(k, index))
 
     def finger_pads(self, side: str) -> tuple[str, ...]:
-        """Names of the geometry objects on one gripper's two fingers (its finger pads)."""
-        finger_joints = {self.arms.model.getJointId(name) for name in self.arms.arm(side).finger_joints}
-        return tuple(
-            g.name for g in self.arms.collision_model.geometryObjects if g.parentJoint in finger_joints
-        )
+        """Names of the geometry objects on one gripper's two fingers (its finger pads; DualArm.finger_pads)."""
+        return self.arms.finger_pads(side)
 
     def colliding_pairs(
         self,

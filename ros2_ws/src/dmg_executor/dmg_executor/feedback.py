@@ -219,7 +219,7 @@ def replanner(dmg, criterion: str = "shortest") -> Callable[[Grasp, Grasp], list
     """replan(G, Gd) -> M for run_closed_loop, in process: dmg's graph reused and grown, with held_start
     as executor_node asks planner_node (G is held now: where the cloud blocks the gripper at its own
     angle, the cloud is wrong there). PlannerError when no plan is found."""
-    from dmg_planner.planner import plan
+    from dmg_planner.planner import plan  # here: executor_node asks planner_node and never imports it
 
     replanning = replace(dmg.params, held_start=True)
 

@@ -6,7 +6,7 @@ nodes run against it and its sessions can be recorded into bags.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -278,7 +278,8 @@ class TagView:
         self.camera = rgb.color_camera(scale=scale)
         world_T_mesh = sim.world_T_mesh()
         cam = np.linalg.inv(world_T_mesh) @ self.world_T_camera()
-        occluders = rgb.robot_occluders(self.shapes() + self.fingers_at(clear_of), world_T_mesh)
+        shapes = self.shapes()
+        occluders = rgb.robot_occluders(shapes + self._fingers_at(shapes, clear_of), world_T_mesh)
         self.tag = None
         if with_tag:
             mesh_T_tag = rgb.place_tag(
@@ -295,18 +296,14 @@ class TagView:
     def shapes(self):
         return yd.link_shapes(self.model, self.collision_model, self.sim.q, skip_links=yd.CAMERA_LINKS)
 
-    def fingers_at(self, grasps) -> list:
-        """The holding fingers' shapes (world frame) where they would be at each grasp, the object
-        staying where it is now (at the opening held now)."""
-        from dataclasses import replace
-
+    def _fingers_at(self, shapes: list, grasps) -> list:
+        """The holding fingers among the robot's shapes (world frame), moved to where they would be at
+        each grasp with the object staying where it is now (at the opening held now)."""
         from dmg_executor.push import O_T_tcp
 
-        holder = self.sim.holder
-        joints = {self.model.getJointId(n) for n in self.sim.arms.arm(holder).finger_joints}
-        names = {g.name for g in self.collision_model.geometryObjects if g.parentJoint in joints}
-        fingers = [s for s in self.shapes() if s.name in names]
-        world_T_H = self.sim.arms.tcp_pose(self.sim.q, holder)
+        pads = set(self.sim.arms.finger_pads(self.sim.holder))
+        fingers = [s for s in shapes if s.name in pads]
+        world_T_H = self.sim.arms.tcp_pose(self.sim.q, self.sim.holder)
         O_T_H = O_T_tcp(self.sim.grasp())
         out = []
         for G in grasps:
