@@ -102,3 +102,15 @@ def test_record_sim_refuses_grasps_the_gripper_cannot_make(tmp_path, capsys):
     assert "the gripper opens 0 to 50 mm" in capsys.readouterr().err
     assert record_sim_main(["--out", str(tmp_path / "c"), "--object", "nope"]) == 2
     assert not any(tmp_path.iterdir())  # nothing half written
+
+
+def test_player_refuses_a_settle_time_it_cannot_wait(bag, capsys):
+    """--settle negative, NaN or infinite is the parser's error (exit 2), before ROS starts or anything is
+    published; time.sleep would otherwise raise mid-run or wait forever."""
+    from dmg_executor.bag_player import main as play_main
+
+    for bad in ("-1", "nan", "inf"):
+        with pytest.raises(SystemExit) as e:
+            play_main([str(bag), "--wait-subscribers", "1", "--settle", bad])
+        assert e.value.code == 2
+        assert "--settle must be a finite number of seconds >= 0" in capsys.readouterr().err

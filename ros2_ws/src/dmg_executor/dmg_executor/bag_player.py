@@ -90,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args, ros_args = ap.parse_known_args(argv)
+    if not args.settle >= 0 or args.settle == float("inf"):  # (NaN too)
+        ap.error(f"--settle must be a finite number of seconds >= 0, got {args.settle}")
     rclpy.init(args=ros_args)
     player = None
     try:
