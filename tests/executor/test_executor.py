@@ -93,6 +93,30 @@ def test_a_push_point_beside_the_holding_fingers_is_refused_before_anything_move
         ex.plan(q0, [behind], GI, cloud)
 
 
+def test_a_push_that_would_end_beside_the_holding_fingers_is_refused_before_anything_moves(
+    setup, monkeypatch
+):
+    """The +x face pushed 36 mm: the push starts 45 mm beside the grasp centre, where a pusher reaches,
+    and ends 9 mm beside it, where the holding finger is (its side at 11 mm). The reach check refuses
+    it at once; without that check the collision check of the real grippers refuses it too (the
+    pusher's fingers meet the holding finger), so the refusal is the robot's, not the model's. A
+    push ending 21 mm beside is planned. Catches: the reach checked at the push's start only."""
+    import dmg_executor.push as push_module
+
+    ex, shape, cloud, q0 = setup
+    too_far = slide(0.036, BOX[0] / 2, -1.0)
+    with pytest.raises(PushPlanningError, match="motion 0, phase select contact.*the push carries it to"):
+        ex.plan(q0, [too_far], GI, cloud)
+    monkeypatch.setattr(push_module, "check_reach", lambda *args, **kwargs: None)
+    with pytest.raises(
+        PushPlanningError, match="phase push: .*collision between gripper_l_finger_l_0 and gripper_r_finger"
+    ):
+        ex.plan(q0, [too_far], GI, cloud)
+    monkeypatch.undo()
+    plan = ex.plan(q0, [slide(0.024, BOX[0] / 2, -1.0)], GI, cloud)
+    assert [ph.phase for ph in plan.phases] == list(Phase)
+
+
 def test_an_empty_plan_and_a_bad_configuration_are_refused(setup):
     ex, shape, cloud, q0 = setup
     with pytest.raises(ExecutorError, match="no motions"):

@@ -317,3 +317,60 @@ def test_ply_from_dmg_complete_keeps_certainty_and_normals(tmp_path):
     cloud = load_cloud(tmp_path / "po.ply")
     assert np.allclose(cloud.f, f, atol=1e-6)
     assert np.allclose(cloud.normals, truth.normals, atol=1e-5)
+
+
+def test_pusher_can_push_refuses_a_push_whose_pad_comes_beside_the_holding_fingers(gripper):
+    """The closed form against the pad's band sampled densely along the push, on random pushes: the
+    contact c - s t (s from 0 to 1) with the pad's reach across a surface of normal n never beside a
+    holding finger (|x| < finger_width / 2 + 6 mm sqrt(1 - n_x^2)) while less than 2 mm + 6 mm
+    sqrt(1 - n_z^2) beyond its tip, and the start outside pusher_can_reach's band. Catches: the
+    band tested at the push's start or end only, the pad's reach or a sign of t wrong."""
+    from dmg_planner.gripper import PUSH_PAD_REACH, PUSH_TIP_MARGIN
+
+    rng = np.random.default_rng(0)
+    x, z = np.eye(3)[0], np.eye(3)[2]
+    s = np.linspace(0, 1, 1001)[:, None]
+    through = 0
+    for _ in range(3000):
+        c, t = rng.uniform(-0.07, 0.07, 3), rng.uniform(-0.09, 0.09, 3)
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        p = c - s * t
+        w = gripper.finger_width / 2 + PUSH_PAD_REACH * np.sqrt(1 - n[0] ** 2)
+        tip = PUSH_TIP_MARGIN + PUSH_PAD_REACH * np.sqrt(1 - n[2] ** 2)
+        in_band = [((np.abs(p[:, 0]) < w + e) & (p[:, 2] < tip + e)).any() for e in (-2e-4, 2e-4)]
+        if in_band[0] != in_band[1]:
+            continue  # the way grazes the band's edge: between two samples
+        want = bool(gripper.pusher_can_reach(c, x, z)) and not in_band[0]
+        assert bool(gripper.pusher_can_push(c, t, n, x, z)) == want, (c, t, n)
+        ends_in = (np.abs(p[[0, -1], 0]) < w) & (p[[0, -1], 2] < tip)
+        through += bool(in_band[0] and not ends_in.any())
+    assert through > 50  # ways that cross the band between two ends outside it
+    # the box's +x face pushed towards the grasp: reachable until its end comes within 11 mm
+    n_x = np.array([1.0, 0, 0])
+    assert gripper.pusher_can_push([0.045, 0, 0], [0.024, 0, 0], n_x, x, z)
+    assert not gripper.pusher_can_push([0.045, 0, 0], [0.036, 0, 0], n_x, x, z)
+    assert not gripper.pusher_can_push([0.045, 0, 0], [0.090, 0, 0], n_x, x, z)  # through the fingers
+
+
+def test_no_plan_pushes_the_box_where_the_pusher_would_meet_the_holding_fingers():
+    """Gd 24 and 34 mm towards the box's +x face (44.6 mm from the centre): the first is one push of the
+    +x face ending 21 mm beside the holding fingers' centre; the second would end 11 mm beside it,
+    where the executor's collision check refuses it (tests/executor/test_executor.py), and the
+    planner finds no other way (the edge-by-edge M it made before through the graph's other edges
+    also pressed beside the fingers: that edge is dropped and the graph searched again). Catches:
+    the reach checked at the push's start only, an M that keeps a push no pusher can press."""
+    Gi = Grasp([0, -0.015, 0], [0, 0.015, 0], [1, 0, 0, 0])
+    x, z = np.eye(3)[0], np.eye(3)[2]
+    box = box_cloud(20000)  # (its graph has the other edges an edge-by-edge M went through)
+    for dx, planned in ((0.024, True), (0.034, False)):
+        Gd = Grasp([dx, -0.015, 0], [dx, 0.015, 0], [1, 0, 0, 0])
+        dmg = new_dmg(box)
+        res = plan(dmg, Gi, Gd, "shortest")
+        assert res.success == planned, (dx, res.message)
+    assert [m.type for m in res.motions] == [] and "no path" in res.message
+    res = plan(new_dmg(box), Gi, Grasp([0.024, -0.015, 0], [0.024, 0.015, 0], [1, 0, 0, 0]), "shortest")
+    assert [m.type for m in res.motions] == ["translation"]
+    c = res.motions[0].push_point
+    assert c[0] == pytest.approx(BOX[0] / 2, abs=0.002)
+    assert dmg.gripper.pusher_can_push(c, [0.024, 0, 0], [1.0, 0, 0], x, z)

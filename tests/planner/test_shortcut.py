@@ -2,7 +2,7 @@
 
 The demo's task (scripts/demo.py: slide the grasp 3 cm along the hammer's handle, turn it by 20
 degrees) on the true hammer in the holder's gripper frame and on hammer clouds shaped like the
-completed ones (no end cap on the handle, noisy, f 0.5 on the hidden side), every plan replayed on
+completed ones (noisy, f 0.5 on the hidden side), every plan replayed on
 the TRUE hammer; then each check a shortcut must pass, on a box where one thing at a time blocks
 the straight push (the gripper along the way, the surface under it, its push point).
 """
@@ -32,8 +32,6 @@ from .helpers import BOX, prism_cloud
 
 sys.path.insert(0, str(ROOT / "scripts"))
 from demo import PARTIAL, demo_task  # noqa: E402  (the demo's task, defined once)
-
-CAP_X = -0.1165  # [m] the true handle ends at x = -117 mm in the holder's frame (its end cap)
 
 
 @pytest.fixture(scope="module")
@@ -74,15 +72,13 @@ def test_the_demo_task_on_the_true_hammer_is_one_push_and_one_turn(hammer):
 
 @pytest.mark.parametrize("seed", [0, 2, 3])
 def test_the_demo_task_on_a_completed_like_hammer_takes_fewer_motions(hammer, seed):
-    """On a hammer cloud without the handle's end cap (as completion leaves it: no push point straight
-    along the handle), noisy, with f 0.5 on the hidden side, the planner's path zig-zags between the
-    handle's sides and turns twice (-10 then +30 degrees); the shortcut plan takes fewer motions,
-    turns once by the demo's 20 degrees and replays valid on the TRUE hammer. Catches: a shortcut that keeps every edge,
-    two turns not merged into one, a shortcut through the gripper or off the true surface."""
+    """On a hammer cloud as completion leaves it (noisy, f 0.5 on the hidden side, the handle's end
+    filled in), the planner's path takes three pushes along the handle and the turn edge by edge; the
+    shortcut plan is one push and the demo's 20 degree turn and replays valid on the TRUE hammer.
+    Catches: a shortcut that keeps every edge, two turns not merged into one, a shortcut through the
+    gripper or off the true surface."""
     rng = np.random.default_rng(seed)
     P, N = hammer(12000, seed + 1)
-    keep = P[:, 0] > CAP_X
-    P = P[keep]
     hidden = P[:, 2] < 0  # the side away from a camera above
     P = P + rng.normal(0, 0.0015, P.shape) * np.where(hidden, 1.0, 0.5)[:, None]
     cloud = ObjectCloud(P, None, np.where(hidden, 0.5, 0.9))
@@ -91,10 +87,11 @@ def test_the_demo_task_on_a_completed_like_hammer_takes_fewer_motions(hammer, se
     dmg = new_dmg(cloud, DMGParams().replace(**PARTIAL))
     res = plan(dmg, Gi, Gd, "certainty")
     assert res.success, res.message
+    dmg.params = dataclasses.replace(dmg.params, merge_pushes=False)
     before = unshortened(dmg, res, Gi, Gd)
     assert len(res.motions) < len(before)
-    turns = [np.degrees(m.angle) for m in res.motions if m.type == "rotation"]
-    assert turns == [pytest.approx(20.0, abs=1e-6)]
+    assert [m.type for m in res.motions] == ["translation", "rotation"]
+    assert np.degrees(res.motions[1].angle) == pytest.approx(20.0, abs=1e-6)
     rr = replay(truth, GripperModel.from_config(), Gi, Gd, res.motions)
     assert rr.valid, rr.problems
     assert rr.err_p_cm < 1e-6 and rr.err_o_percent < 1e-6
@@ -103,8 +100,10 @@ def test_the_demo_task_on_a_completed_like_hammer_takes_fewer_motions(hammer, se
 def box_path(cloud: ObjectCloud, detour_z: float = -0.025):
     """A DMG on the box with the nodes of Gi (x = -25 mm), Gd (x = +25 mm) and a grasp below the
     straight way (x = 0, z = detour_z), edges Gi -> detour -> Gd made by OnlineDMG.connect ((3), (4),
-    Theta, reach; tnp 0.6 lets the diagonal pushes pass (3)), and that path (finger 1 principal)."""
-    dmg = new_dmg(cloud, DMGParams(tnp=0.6))
+    Theta; tnp 0.6 lets the diagonal pushes pass (3); without the pusher's reach, which refuses the
+    detour's first push: it would carry the pusher's pad under the holding fingers), and that path
+    (finger 1 principal)."""
+    dmg = new_dmg(cloud, DMGParams(tnp=0.6, pusher_reach=False))
     Gi = Grasp([-0.025, -0.015, 0.0], [-0.025, 0.015, 0.0], [1, 0, 0, 0])
     Gd = Grasp([0.025, -0.015, 0.0], [0.025, 0.015, 0.0], [1, 0, 0, 0])
     Gb = Grasp([0.0, -0.015, detour_z], [0.0, 0.015, detour_z], [1, 0, 0, 0])

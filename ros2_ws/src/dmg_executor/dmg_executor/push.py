@@ -152,17 +152,38 @@ def _rotated_q(G: Grasp, angle: float) -> np.ndarray:
     return matrix_to_quat(axis_angle_matrix(G.line, angle) @ G.R)
 
 
-def check_reach(index: int, kind: str, c_O: np.ndarray, G: Grasp, reach: GripperModel = REACH) -> None:
+def check_reach(
+    index: int,
+    kind: str,
+    c_O: np.ndarray,
+    G: Grasp,
+    reach: GripperModel = REACH,
+    after: Grasp | None = None,
+    normal_O: np.ndarray | None = None,
+) -> None:
     """PushPlanningError when the contact lies where the pusher cannot get: beside the holding fingers
-    behind their tips (the holding gripper's GripperModel.pusher_can_reach, in its tcp frame at G)."""
-    c_H = (np.asarray(c_O, float) - (G.g1 + G.g2) / 2) @ G.R
-    if not reach.pusher_can_reach(c_H, X_AXIS, Z_AXIS):
+    behind their tips (the holding gripper's GripperModel.pusher_can_reach, in its tcp frame at G), or,
+    for a translation to the grasp `after` pressing a face of normal normal_O, when the pusher's pad
+    comes beside them on the way (GripperModel.pusher_can_push)."""
+    centre = (G.g1 + G.g2) / 2
+    c_H = (np.asarray(c_O, float) - centre) @ G.R
+    t_H = np.zeros(3) if after is None else ((after.g1 + after.g2) / 2 - centre) @ G.R
+    n_H = np.zeros(3) if normal_O is None else np.asarray(normal_O, float) @ G.R
+    if not reach.pusher_can_push(c_H, t_H, n_H, X_AXIS, Z_AXIS):
+        end = c_H - t_H
+        where = (
+            f"the push point lies {1000 * -c_H[2]:.0f} mm behind the holding fingertips and "
+            f"{1000 * abs(c_H[0]):.0f} mm beside the grasp plane's centre"
+        )
+        if reach.pusher_can_reach(c_H, X_AXIS, Z_AXIS):
+            where += (
+                f", and the push carries it to {1000 * -end[2]:.0f} mm behind and {1000 * abs(end[0]):.0f} mm "
+                "beside"
+            )
         raise PushPlanningError(
             index,
             "select contact",
-            f"({kind}) the push point lies {1000 * -c_H[2]:.0f} mm behind the holding fingertips and "
-            f"{1000 * abs(c_H[0]):.0f} mm beside the grasp plane's centre, inside the holding gripper's reach: "
-            "no pusher can press there",
+            f"({kind}) {where}, inside the holding gripper's reach: no pusher can press there",
         )
 
 
@@ -176,12 +197,12 @@ def translation_push(
     t = np.asarray(m.finger1, float) - G.g1
     d = unit(np.asarray(m.push_direction, float))
     c = np.asarray(m.push_point, float)
-    check_reach(index, "translation", c, G, s.reach)
     n = -d
     if cloud is not None:
         i = cloud.nearest(c[None])[1][0]
         if cloud.f[i] >= s.flat_min_f:
             n = cloud.normals[i]
+    check_reach(index, "translation", c, G, s.reach, after=grasp_after(G, m), normal_O=n)
     return Push(index, MotionType.TRANSLATION, c, d, n, float(np.linalg.norm(t)), 0.0, G, grasp_after(G, m))
 
 

@@ -348,22 +348,44 @@ class Graph:
         self.out[a].append(b)
         return True
 
-    def reach_ok(self, starts: list[Node], pp: np.ndarray) -> np.ndarray:
-        """Beyond the paper: for each start node and push point index, whether some approach angle in the
-        node's Theta lets a pusher reach the push point (GripperModel.pusher_can_reach: not beside the
-        holding fingers while behind their tips). An edge whose push no pusher can reach is no edge."""
+    def drop_edge(self, a: int, b: int) -> None:
+        """Remove edge a -> b (a push no pusher can make from the angles a plan can hold there); the
+        components stay merged, so searches still look for another way."""
+        if self.edges.pop((a, b), None) is not None:
+            self.out[a].remove(b)
+
+    def reach_ok(self, starts: list[Node], ends: list[Node], pp: np.ndarray) -> np.ndarray:
+        """Beyond the paper: for each translation start -> end and push point index, whether some
+        approach angle in Theta of both nodes lets a pusher reach the push point all along the push
+        (GripperModel.pusher_can_push: never beside the holding fingers while behind their tips, from
+        the first touch to the end, where the contact has come nearer the grasp by the translation). An
+        edge whose push no pusher can reach is no edge."""
         out = np.zeros(len(starts), bool)
         ok = np.flatnonzero(np.asarray(pp) >= 0)
         if len(ok) == 0:
             return out
         nodes = [starts[i] for i in ok]
         A, R = np.array([n.a for n in nodes]), np.array([n.r for n in nodes])
-        c = self.cloud.points[np.asarray(pp)[ok]] - np.array([(n.p + n.p_opp) / 2 for n in nodes])
+        centre = np.array([(n.p + n.p_opp) / 2 for n in nodes])
+        c = self.cloud.points[np.asarray(pp)[ok]] - centre
+        t = np.array([(ends[i].p + ends[i].p_opp) / 2 for i in ok]) - centre
+        nrm = self.cloud.normals[np.asarray(pp)[ok]]
         # at angle theta the approach is z = cos r + sin (a x r) and x = a x z = cos (a x r) - sin r
-        cr, cs = np.sum(c * R, axis=1)[:, None], np.sum(c * cross_rows(A, R), axis=1)[:, None]
+        AR = cross_rows(A, R)
+        cr, cs = np.sum(c * R, axis=1)[:, None], np.sum(c * AR, axis=1)[:, None]
+        tr, ts = np.sum(t * R, axis=1)[:, None], np.sum(t * AR, axis=1)[:, None]
+        nr, ns = np.sum(nrm * R, axis=1)[:, None], np.sum(nrm * AR, axis=1)[:, None]
         cos, sin = self._cos_sin()
-        free = self.gripper.pusher_can_reach_at(cos * cs - sin * cr, cos * cr + sin * cs)  # (starts, angles)
-        out[ok] = np.any(free & np.array([n.Theta for n in nodes]), axis=1)
+        free = self.gripper.pusher_can_push_at(  # (starts, angles)
+            cos * cs - sin * cr, cos * cr + sin * cs, cos * ts - sin * tr, cos * tr + sin * ts,
+            cos * ns - sin * nr, cos * nr + sin * ns,
+        )  # fmt: skip
+        # the angles the translation can hold: Theta of both its nodes (in the start's frame)
+        ends_ok = [ends[i] for i in ok]
+        both = np.array(
+            [n.Theta & roll_bins(e.Theta, self.shift(e, n)) for n, e in zip(nodes, ends_ok, strict=True)]
+        )
+        out[ok] = np.any(free & both, axis=1)
         return out
 
     def _cos_sin(self) -> tuple[np.ndarray, np.ndarray]:
@@ -398,10 +420,10 @@ class Graph:
         tt = np.concatenate((t, -t))
         pp = self.cloud.push_point(np.concatenate((A, X)), np.concatenate((A_opp, X_opp)), tt)
         ok = motion_cone_ok(self.cloud, self.params, pp, tt)
+        m = len(cand)
         if self.params.pusher_reach:
             starts = [self.nodes[pairs[i][0]] for i in cand] + [self.nodes[pairs[i][1]] for i in cand]
-            ok &= self.reach_ok(starts, pp)
-        m = len(cand)
+            ok &= self.reach_ok(starts, starts[m:] + starts[:m], pp)
         for j, i in enumerate(cand):
             a, x = pairs[i]
             added = False

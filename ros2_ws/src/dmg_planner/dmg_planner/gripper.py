@@ -43,6 +43,17 @@ def noise_tolerance(contact_tol: float, noise: float, reconstructed: bool = Fals
 # [m] a push point this close to the holding fingers' sides or behind their tips is out of reach (8 mm: 14
 # plans on the first recorded bag, 8 valid; 15 mm: 6 and 2; docs/EXPERIMENTS.md)
 PUSHER_MARGIN = 0.008
+# [m] along a push (pusher_can_push) the pusher's pad reaches this far across the surface from the
+# contact (PushSettings.pad_offset puts the contact 6 mm from the pusher's fingertip) and may not come
+# beside a holding finger while less than PUSH_TIP_MARGIN (+ its reach) beyond its tip. Fitted on 144
+# translations of plans on Table I's generator (seeds 0 and 5) and the demo's task on hammers without
+# the handle's end, made with the start-only test and with a first form of this one, against the
+# executor's collision check, which refused 45 of them (31 with the pusher against the holding
+# gripper): the start-only test passes all 45, this rule 13 (2 with the pusher against the holding
+# gripper, the rest IK, the arms or the table) and refuses 3 of the 99 the executor planned
+# (docs/PLANNER.md, "The pusher's reach")
+PUSH_PAD_REACH = 0.008
+PUSH_TIP_MARGIN = 0.003
 
 
 @dataclass
@@ -96,6 +107,52 @@ class GripperModel:
     def pusher_can_reach_at(self, cx, cz, margin: float = PUSHER_MARGIN):
         """pusher_can_reach from the projections cx = c . x and cz = c . z of c on the gripper's axes."""
         return ~((np.abs(cx) < self.finger_width / 2 + margin) & (cz < margin))
+
+    def pusher_can_push(
+        self,
+        c: np.ndarray,
+        t: np.ndarray,
+        n: np.ndarray,
+        x: np.ndarray,
+        z: np.ndarray,
+        margin: float = PUSHER_MARGIN,
+    ):
+        """Whether a pusher can press at c (relative to the grasp centre [m]; pusher_can_reach with
+        margin) on a surface of outward normal n and push all along a translation that moves the grasp
+        by t over the object. Relative to the holding gripper the contact goes from c to c - t; the
+        pusher's pad, flat on the surface, reaches PUSH_PAD_REACH from the contact across it (its
+        extent along an axis e is PUSH_PAD_REACH sqrt(1 - (n . e)^2)), and nowhere along the way may
+        it come beside a holding finger (within finger_width / 2 of the grasp plane) while less than
+        PUSH_TIP_MARGIN beyond their tips: a push towards the grasp that ends beside the holding
+        fingers runs the pusher into them. The pusher's hand trails behind its pad, away from the
+        grasp. Broadcasts as pusher_can_reach."""
+        c, t, n = np.asarray(c, float), np.asarray(t, float), np.asarray(n, float)
+        dot = lambda v, w: np.sum(v * w, axis=-1)  # noqa: E731
+        return self.pusher_can_push_at(
+            dot(c, x), dot(c, z), dot(t, x), dot(t, z), dot(n, x), dot(n, z), margin
+        )
+
+    def pusher_can_push_at(self, cx, cz, tx, tz, nx, nz, margin: float = PUSHER_MARGIN):
+        """pusher_can_push from the projections of c, t and n on the gripper's axes x and z: the
+        contact at cx - s tx, cz - s tz (s from 0 to 1) never within finger_width / 2 + the pad's
+        extent along x of the grasp plane while within PUSH_TIP_MARGIN + its extent along z of the
+        tips, and pusher_can_reach_at(cx, cz, margin)."""
+        cx, cz, tx, tz, nx, nz = np.broadcast_arrays(
+            *(np.asarray(v, float) for v in (cx, cz, tx, tz, nx, nz))
+        )
+        w = self.finger_width / 2 + PUSH_PAD_REACH * np.sqrt(np.clip(1 - nx**2, 0, 1))
+        tip = PUSH_TIP_MARGIN + PUSH_PAD_REACH * np.sqrt(np.clip(1 - nz**2, 0, 1))
+        lo, hi = np.zeros(cx.shape), np.ones(cx.shape)  # the s at which the pad is in the band: (lo, hi)
+        moving = np.abs(tx) > 1e-12
+        sx = np.where(moving, tx, 1.0)
+        s1, s2 = (cx - w) / sx, (cx + w) / sx  # |cx - s tx| < w between these
+        lo = np.where(moving, np.maximum(lo, np.minimum(s1, s2)), np.where(np.abs(cx) < w, lo, 1.0))
+        hi = np.where(moving, np.minimum(hi, np.maximum(s1, s2)), hi)
+        s3 = (cz - tip) / np.where(np.abs(tz) > 1e-12, tz, 1.0)  # cz - s tz < tip beyond it
+        lo = np.where(tz > 1e-12, np.maximum(lo, s3), lo)
+        hi = np.where(tz < -1e-12, np.minimum(hi, s3), hi)
+        hi = np.where((np.abs(tz) <= 1e-12) & (cz >= tip), 0.0, hi)
+        return ~(lo < hi) & self.pusher_can_reach_at(cx, cz, margin)
 
     @property
     def palm_clearance(self) -> float:

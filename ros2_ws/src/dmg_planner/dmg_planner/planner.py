@@ -16,7 +16,7 @@ from dmg_planner.grasp import Grasp
 from dmg_planner.gripper import GripperModel
 from dmg_planner.motions import Motion
 from dmg_planner.params import DMGParams
-from dmg_planner.search import CRITERIA, Path, search, to_motions
+from dmg_planner.search import CRITERIA, Path, search, to_motions, unpressable_edge
 
 
 @dataclass
@@ -129,7 +129,7 @@ def plan(
     """
     t_call = time.perf_counter()
     t0 = t_call if t0 is None else t0
-    t_search = [0.0]
+    t_search, t_motions = [0.0], [0.0]
     if criterion not in CRITERIA:
         raise ValueError(f"unknown criterion {criterion!r}; use {' or '.join(CRITERIA)}")
     thetas = dmg.check_grasp(Gi, desired=False), dmg.check_grasp(Gd, desired=True)  # before the graph changes
@@ -140,12 +140,22 @@ def plan(
         found["path"] = Path([task.ni1], [Gi.g2], 1, 0.0, 0.0)  # same contacts: a rotation at most
 
     def solved() -> bool:
-        t = time.perf_counter()
-        path = search(dmg, task, criterion)
-        if path is not None:
-            found["path"] = path
-        t_search[0] += time.perf_counter() - t
-        return path is not None
+        """A path whose M a pusher can press (params.pusher_reach): an edge M cannot press is dropped
+        and the graph searched again (and grown further when no other path is left)."""
+        while True:
+            t = time.perf_counter()
+            path = search(dmg, task, criterion)
+            t_search[0] += time.perf_counter() - t
+            if path is None:
+                return False
+            t = time.perf_counter()
+            M = to_motions(dmg, path, Gi, Gd)
+            bad = unpressable_edge(dmg, path, M[0], Gi) if dmg.params.pusher_reach else None
+            t_motions[0] += time.perf_counter() - t
+            if bad is None:
+                found["path"], found["M"] = path, M
+                return True
+            dmg.drop_edge(*bad)
 
     def stop() -> bool:
         over = budget_s is not None and time.perf_counter() - t0 > budget_s
@@ -158,17 +168,18 @@ def plan(
     stats["time_s"] = t_grown - t0
     split = {
         "cloud": t_call - t0,
-        "growth": t_grown - t_call - t_search[0],
+        "growth": t_grown - t_call - t_search[0] - t_motions[0],
         "search": t_search[0],
-        "motions": 0.0,
+        "motions": t_motions[0],
     }
     stats["split_s"] = split
     path = found.get("path")
     if path is None:
         return PlanResult(False, _no_path_message(dmg, st, budget_s, stats["time_s"]), stats=stats)
-    motions, final = to_motions(dmg, path, Gi, Gd)
+    t = time.perf_counter()
+    motions, final = found["M"] if "M" in found else to_motions(dmg, path, Gi, Gd)
     stats["time_s"] = time.perf_counter() - t0
-    split["motions"] = stats["time_s"] - (t_grown - t0)
+    split["motions"] += stats["time_s"] - (t - t0)
     n_rot = sum(m.type == "rotation" for m in motions)
     msg = (
         f"{len(motions) - n_rot} translations and {n_rot} rotations, principal finger {path.principal}, "

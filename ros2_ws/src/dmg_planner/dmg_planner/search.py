@@ -144,7 +144,7 @@ def to_motions(dmg: OnlineDMG, path: Path, Gi: Grasp, Gd: Grasp) -> tuple[list[M
     """Turn a path into M: translations along its edges, rotations only where theta_a is not in Theta_b.
 
     Beyond the paper: where the gripper's approach angle would put an edge's push point beside the
-    holding fingers or behind their tips (GripperModel.pusher_can_reach), the gripper first turns to
+    holding fingers or behind their tips at any point of its push (GripperModel.pusher_can_push), the gripper first turns to
     the nearest common angle of the edge's nodes from which a pusher can reach it, if there is one.
     With params.shortcut, M is instead the plan with the fewest motions along the path
     (shortcut.fewest_motions: straight pushes between its grasps, rotations merged), when one holds
@@ -175,10 +175,13 @@ def to_motions(dmg: OnlineDMG, path: Path, Gi: Grasp, Gd: Grasp) -> tuple[list[M
         return bool(nodes[k].Theta[dmg.angle_bin(nodes[k], z)])
 
     def pressable_at(k: int, z: np.ndarray) -> bool:
-        """Whether a pusher can reach edge k's push point with the gripper's approach z (beyond the paper)."""
-        pp = dmg.cloud.points[dmg.edges[(path.nodes[k], path.nodes[k + 1])].pp]
+        """Whether a pusher can reach edge k's push point all along its push with the gripper's approach
+        z (beyond the paper)."""
+        pp = dmg.edges[(path.nodes[k], path.nodes[k + 1])].pp
         y = unit(g2 - g1)
-        return dmg.gripper.pusher_can_reach(pp - (g1 + g2) / 2, cross3(y, z), z)
+        t = nodes[k + 1].p - nodes[k].p
+        c, n = dmg.cloud.points[pp] - (g1 + g2) / 2, dmg.cloud.normals[pp]
+        return dmg.gripper.pusher_can_push(c, t, n, cross3(y, z), z)
 
     def z_at(k: int, theta: float) -> np.ndarray:
         return axis_angle_matrix(nodes[k].a, theta) @ nodes[k].r
@@ -239,10 +242,34 @@ def to_motions(dmg: OnlineDMG, path: Path, Gi: Grasp, Gd: Grasp) -> tuple[list[M
     return motions, Grasp(g1, g2, matrix_to_quat(R))
 
 
+def unpressable_edge(dmg: OnlineDMG, path: Path, motions: list[Motion], Gi: Grasp) -> tuple[int, int] | None:
+    """Beyond the paper: the first edge of the path whose translation in M no pusher can press all
+    along at the angle M holds there (GripperModel.pusher_can_push, as the executor checks it), or
+    None. fewest_motions only makes pushes that pass; the edge-by-edge M of to_motions may keep one
+    where no common angle of its nodes that Theta lets the gripper turn to reaches it."""
+    g1, g2, R = Gi.g1.copy(), Gi.g2.copy(), Gi.R.copy()
+    for m in motions:
+        if m.type == "rotation":
+            R = axis_angle_matrix(unit(g2 - g1), m.angle) @ R
+            continue
+        new1, new2 = np.asarray(m.finger1, float), np.asarray(m.finger2, float)
+        t = (new1 + new2) / 2 - (g1 + g2) / 2
+        pp = int(dmg.cloud.nearest(np.asarray(m.push_point, float)[None])[1][0])
+        c = np.asarray(m.push_point, float) - (g1 + g2) / 2
+        if not dmg.gripper.pusher_can_push(c, t, dmg.cloud.normals[pp], R[:, 0], R[:, 2]):
+            reached = new1 if path.principal == 1 else new2  # the principal finger ends on the edge's node
+            for a, b in zip(path.nodes[:-1], path.nodes[1:], strict=True):
+                if np.allclose(dmg.nodes[b].p, reached, atol=1e-9):
+                    return a, b
+            return path.nodes[0], path.nodes[1]  # (not reached: a merged push passed the same test)
+        g1, g2 = new1, new2
+    return None
+
+
 def merge_translations(dmg: OnlineDMG, motions: list[Motion], Gi: Grasp) -> list[Motion]:
     """Beyond the paper: runs of consecutive translations whose directions agree within 15 degrees
     become one translation to the run's last contacts, when its own push point (the ray from the
-    grasp centre along the whole t) passes (3) and a pusher can reach it; fewer pushes to execute."""
+    grasp centre along the whole t) passes (3) and a pusher can reach it all along; fewer pushes to execute."""
     out: list[Motion] = []
     g1, g2, R = Gi.g1.copy(), Gi.g2.copy(), Gi.R.copy()
     i = 0
@@ -278,7 +305,8 @@ def _merged(
     pp = int(dmg.cloud.push_point(g1[None], g2[None], t[None])[0])
     if pp < 0 or not motion_cone_ok(dmg.cloud, dmg.params, np.array([pp]), t[None])[0]:
         return None
-    if not dmg.gripper.pusher_can_reach(dmg.cloud.points[pp] - (g1 + g2) / 2, R[:, 0], R[:, 2]):
+    c, n = dmg.cloud.points[pp] - (g1 + g2) / 2, dmg.cloud.normals[pp]
+    if not dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]):
         return None
     return Motion(
         "translation",

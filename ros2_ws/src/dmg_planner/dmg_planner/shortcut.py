@@ -14,7 +14,8 @@ line, measured from Gi's approach. Here M is a shortest sequence, in motions, of
   where f < f_relax, as `SecondaryFinger` lets it) and no less certain (f) than the least certain
   contact of the path grasps it replaces, the opening in the gripper's range, the gripper free at
   phi there (Theta, `GripperModel.free_angles`), its push point (the ray from the grasp centre
-  along +t) passing (3), no less certain than the replaced edges' and reachable by a pusher at phi;
+  along +t) passing (3), no less certain than the replaced edges' and reachable by a pusher at phi
+  all along the push;
 - rotations at a W_k from phi to phi' inside one run of Theta of W_k's node (the sweep stays free),
 
 from (0, 0) to (K, the desired angle, or the nearest free one when it is not free at the goal node).
@@ -128,11 +129,11 @@ class _Search:
         self.r = reference_direction(A.u)[0]  # Theta along a shortcut: finger 1's frame (u, r(u))
         self.offset = int(np.round(angle_about(A.u, self.r, A.R0[:, 2]) / A.step))  # where phi = 0 is
         self.pp: dict[tuple[int, int], int] = {}
-        self.edge = []  # the path's own edges: where a pusher reaches, else wherever Theta allows
+        self.edge = []  # the path's own edges: where Theta allows and a pusher reaches all along
         for i in range(self.K):
             pp = dmg.edges[(path.nodes[i], path.nodes[i + 1])].pp
             both = self.M[i] & self.M[i + 1]
-            self.edge.append((both & self._reach(i, pp)) or both)
+            self.edge.append(both & self._reach(i, i + 1, pp))
             self.pp[(i, i + 1)] = pp
         self.cuts: dict[tuple[int, int], list | None] = {}  # shortcut -> [states so far, C1, width, done]
         # the least certainty f under the fingertips at each path grasp: a shortcut keeps at least
@@ -170,10 +171,15 @@ class _Search:
             cut[3] += m
         return cut[0] & need
 
-    def _reach(self, i: int, pp: int) -> int:
-        """States from which a pusher can reach push point pp of a translation from W_i."""
+    def _reach(self, i: int, j: int, pp: int) -> int:
+        """States from which a pusher can reach push point pp all along the translation W_i -> W_j
+        (every state without params.pusher_reach)."""
+        if not self.dmg.params.pusher_reach:
+            return (1 << (self.A.n + 1)) - 1
         c = self.dmg.cloud.points[pp] - (self.W[i][0] + self.W[i][1]) / 2
-        return self.A.bits(self.dmg.gripper.pusher_can_reach(c, self.A.x, self.A.z))
+        t = self.W[j][0] - self.W[i][0]  # both fingers move by t (Q fixed)
+        n = self.dmg.cloud.normals[pp]
+        return self.A.bits(self.dmg.gripper.pusher_can_push(c, t, n, self.A.x, self.A.z))
 
     def _shortcut(self, i: int, j: int) -> list | None:
         """The straight push W_i -> W_j before its Theta along the way: None when its swept contacts
@@ -196,7 +202,7 @@ class _Search:
         if dmg.cloud.f[pp] < min(dmg.cloud.f[self.pp[(k, k + 1)]] for k in range(i, j)):
             return None  # it would press where the path's pushes are surer of the object
         self.pp[(i, j)] = pp
-        return [self.M[i] & self.M[j] & self._reach(i, pp), C1, width, 0]
+        return [self.M[i] & self.M[j] & self._reach(i, j, pp), C1, width, 0]
 
     def _straight(self, i: int, j: int, t: np.ndarray, f_min: float) -> tuple | None:
         """(push point, swept contacts, openings) of the straight push W_i -> W_j by t, or None when its
