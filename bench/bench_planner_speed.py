@@ -116,6 +116,8 @@ def warm(args, gripper):
         everything += runs
         print(row(name, runs))
     print(row("all", everything))
+    print(row("all solved", [r for r in everything if r["success"]]))
+    print(row("all without a plan", [r for r in everything if not r["success"]]))
     t = np.array([r[0] for r in replans]) * 1000
     print()
     print(

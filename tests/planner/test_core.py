@@ -353,24 +353,32 @@ def test_pusher_can_push_refuses_a_push_whose_pad_comes_beside_the_holding_finge
     assert not gripper.pusher_can_push([0.045, 0, 0], [0.090, 0, 0], n_x, x, z)  # through the fingers
 
 
-def test_no_plan_pushes_the_box_where_the_pusher_would_meet_the_holding_fingers():
-    """Gd 24 and 34 mm towards the box's +x face (44.6 mm from the centre): the first is one push of the
-    +x face ending 21 mm beside the holding fingers' centre; the second would end 11 mm beside it,
-    where the executor's collision check refuses it (tests/executor/test_executor.py), and the
-    planner finds no other way (the edge-by-edge M it made before through the graph's other edges
-    also pressed beside the fingers: that edge is dropped and the graph searched again). Catches:
-    the reach checked at the push's start only, an M that keeps a push no pusher can press."""
+def test_plans_push_the_box_only_where_the_pusher_clears_the_holding_fingers():
+    """Gd 24, 34 and 36 mm towards the box's +x face (44.6 mm from the centre). 24 mm is one push of
+    the +x face, ending 21 mm beside the grasp centre. One push of 34 or 36 mm would end 11 or 9 mm
+    beside it, on the holding finger, where the executor's collision check refuses it
+    (tests/executor/test_executor.py); the planner goes another way, every push of its M clear of
+    the holding fingers all along at the angle M holds there (GripperModel.pusher_can_push, as the
+    executor checks it). Catches: the whole push not tested on M (the shortcut's, the edge-by-edge
+    M's), an M that keeps a push no pusher can press."""
+    from dmg_executor.push import grasp_after
+
     Gi = Grasp([0, -0.015, 0], [0, 0.015, 0], [1, 0, 0, 0])
-    x, z = np.eye(3)[0], np.eye(3)[2]
-    box = box_cloud(20000)  # (its graph has the other edges an edge-by-edge M went through)
-    for dx, planned in ((0.024, True), (0.034, False)):
+    box = box_cloud(20000)
+    for dx in (0.024, 0.034, 0.036):
         Gd = Grasp([dx, -0.015, 0], [dx, 0.015, 0], [1, 0, 0, 0])
         dmg = new_dmg(box)
         res = plan(dmg, Gi, Gd, "shortest")
-        assert res.success == planned, (dx, res.message)
-    assert [m.type for m in res.motions] == [] and "no path" in res.message
-    res = plan(new_dmg(box), Gi, Grasp([0.024, -0.015, 0], [0.024, 0.015, 0], [1, 0, 0, 0]), "shortest")
-    assert [m.type for m in res.motions] == ["translation"]
-    c = res.motions[0].push_point
-    assert c[0] == pytest.approx(BOX[0] / 2, abs=0.002)
-    assert dmg.gripper.pusher_can_push(c, [0.024, 0, 0], [1.0, 0, 0], x, z)
+        assert res.success, (dx, res.message)
+        assert replay(box, dmg.gripper, Gi, Gd, res.motions).valid
+        pushes = [m for m in res.motions if m.type == "translation"]
+        assert len(pushes) == (1 if dx < 0.03 else 2), (dx, res.message)
+        G = Gi
+        for m in res.motions:
+            after = grasp_after(G, m)
+            if m.type == "translation":
+                centre = (G.g1 + G.g2) / 2
+                c, t = m.push_point - centre, (after.g1 + after.g2) / 2 - centre
+                n = box.normals[box.nearest(m.push_point[None])[1][0]]
+                assert dmg.gripper.pusher_can_push(c, t, n, G.R[:, 0], G.R[:, 2]), (dx, c, t)
+            G = after

@@ -356,30 +356,22 @@ class Graph:
 
     def reach_ok(self, starts: list[Node], ends: list[Node], pp: np.ndarray) -> np.ndarray:
         """Beyond the paper: for each translation start -> end and push point index, whether some
-        approach angle in Theta of both nodes lets a pusher reach the push point all along the push
-        (GripperModel.pusher_can_push: never beside the holding fingers while behind their tips, from
-        the first touch to the end, where the contact has come nearer the grasp by the translation). An
-        edge whose push no pusher can reach is no edge."""
+        approach angle in Theta of both nodes lets a pusher reach the push point
+        (GripperModel.pusher_can_reach: not beside the holding fingers while behind their tips). An
+        edge whose push no pusher can reach is no edge. The whole push is tested on M
+        (GripperModel.pusher_can_push, planner.plan), not here: a path may pass through edges
+        whose own push would end beside the holding fingers where M's straight pushes do not."""
         out = np.zeros(len(starts), bool)
         ok = np.flatnonzero(np.asarray(pp) >= 0)
         if len(ok) == 0:
             return out
         nodes = [starts[i] for i in ok]
         A, R = np.array([n.a for n in nodes]), np.array([n.r for n in nodes])
-        centre = np.array([(n.p + n.p_opp) / 2 for n in nodes])
-        c = self.cloud.points[np.asarray(pp)[ok]] - centre
-        t = np.array([(ends[i].p + ends[i].p_opp) / 2 for i in ok]) - centre
-        nrm = self.cloud.normals[np.asarray(pp)[ok]]
+        c = self.cloud.points[np.asarray(pp)[ok]] - np.array([(n.p + n.p_opp) / 2 for n in nodes])
         # at angle theta the approach is z = cos r + sin (a x r) and x = a x z = cos (a x r) - sin r
-        AR = cross_rows(A, R)
-        cr, cs = np.sum(c * R, axis=1)[:, None], np.sum(c * AR, axis=1)[:, None]
-        tr, ts = np.sum(t * R, axis=1)[:, None], np.sum(t * AR, axis=1)[:, None]
-        nr, ns = np.sum(nrm * R, axis=1)[:, None], np.sum(nrm * AR, axis=1)[:, None]
+        cr, cs = np.sum(c * R, axis=1)[:, None], np.sum(c * cross_rows(A, R), axis=1)[:, None]
         cos, sin = self._cos_sin()
-        free = self.gripper.pusher_can_push_at(  # (starts, angles)
-            cos * cs - sin * cr, cos * cr + sin * cs, cos * ts - sin * tr, cos * tr + sin * ts,
-            cos * ns - sin * nr, cos * nr + sin * ns,
-        )  # fmt: skip
+        free = self.gripper.pusher_can_reach_at(cos * cs - sin * cr, cos * cr + sin * cs)  # (starts, angles)
         # the angles the translation can hold: Theta of both its nodes (in the start's frame)
         ends_ok = [ends[i] for i in ok]
         both = np.array(
