@@ -156,6 +156,8 @@ def plan(
                 found["path"], found["M"] = path, M
                 return True
             dmg.drop_edge(*bad)
+            if stop():  # the budget or a cancel: growth ends with no path
+                return False
 
     def stop() -> bool:
         over = budget_s is not None and time.perf_counter() - t0 > budget_s
