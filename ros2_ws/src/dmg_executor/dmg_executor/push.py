@@ -30,7 +30,7 @@ from dmg_perception.shapes import pose
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.geometry import axis_angle_matrix, unit
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import GripperModel
+from dmg_planner.gripper import PAD_FLAT_MIN_F, GripperModel
 from dmg_planner.motions import Motion
 
 FINGER_DEPTH = 0.008  # pad thickness: closed pads' outer faces lie this far from the tcp along +-y [m]
@@ -81,7 +81,7 @@ class PushSettings:
     # on a face inclined to the push a square pad would touch with its edge and turn the object; the
     # normal of a reconstructed one (completion's f = 0.5) is often tens of degrees off the true
     # surface's, and a pad laid on it turned the demo's hammer by up to 12 degrees as it slid it
-    flat_min_f: float = 0.9
+    flat_min_f: float = PAD_FLAT_MIN_F
     # the gripper's numbers (the YuMi's SmartGripper by default; another robot's: for_robot):
     # the pusher's closed pads' outer faces lie finger_depth from its tcp along +-y [m]; reach: the
     # holding gripper's pusher_can_reach

@@ -54,6 +54,18 @@ PUSHER_MARGIN = 0.008
 # (docs/PLANNER.md, "The pusher's reach")
 PUSH_PAD_REACH = 0.008
 PUSH_TIP_MARGIN = 0.003
+# the pusher's pad lies flat on the cloud where its certainty f is at least this (a surface seen or
+# known), square to the push where it is less (a reconstructed normal is often tens of degrees off);
+# dmg_executor's PushSettings.flat_min_f
+PAD_FLAT_MIN_F = 0.9
+
+
+def pad_normal(cloud, pp: int, t: np.ndarray) -> np.ndarray:
+    """The outward normal the pusher's pad is laid against at push point pp of a translation by t:
+    the cloud's where f >= PAD_FLAT_MIN_F, else square to the push (along t: the push direction is -t)."""
+    if cloud.f[pp] >= PAD_FLAT_MIN_F:
+        return cloud.normals[pp]
+    return np.asarray(t, float) / max(float(np.linalg.norm(t)), 1e-12)
 
 
 @dataclass

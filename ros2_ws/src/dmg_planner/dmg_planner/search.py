@@ -11,7 +11,7 @@ import numpy as np
 from dmg_planner.dmg import LINE_COS, OnlineDMG, TaskNodes, motion_cone_ok
 from dmg_planner.geometry import angle_about, axis_angle_matrix, cross3, matrix_to_quat, unit
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import roll_bins
+from dmg_planner.gripper import pad_normal, roll_bins
 from dmg_planner.motions import Motion
 from dmg_planner.shortcut import fewest_motions
 
@@ -180,7 +180,7 @@ def to_motions(dmg: OnlineDMG, path: Path, Gi: Grasp, Gd: Grasp) -> tuple[list[M
         pp = dmg.edges[(path.nodes[k], path.nodes[k + 1])].pp
         y = unit(g2 - g1)
         t = nodes[k + 1].p - nodes[k].p
-        c, n = dmg.cloud.points[pp] - (g1 + g2) / 2, dmg.cloud.normals[pp]
+        c, n = dmg.cloud.points[pp] - (g1 + g2) / 2, pad_normal(dmg.cloud, pp, t)
         return dmg.gripper.pusher_can_push(c, t, n, cross3(y, z), z)
 
     def z_at(k: int, theta: float) -> np.ndarray:
@@ -256,7 +256,7 @@ def unpressable_edge(dmg: OnlineDMG, path: Path, motions: list[Motion], Gi: Gras
         t = (new1 + new2) / 2 - (g1 + g2) / 2
         pp = int(dmg.cloud.nearest(np.asarray(m.push_point, float)[None])[1][0])
         c = np.asarray(m.push_point, float) - (g1 + g2) / 2
-        if not dmg.gripper.pusher_can_push(c, t, dmg.cloud.normals[pp], R[:, 0], R[:, 2]):
+        if not dmg.gripper.pusher_can_push(c, t, pad_normal(dmg.cloud, pp, t), R[:, 0], R[:, 2]):
             reached = new1 if path.principal == 1 else new2  # the principal finger ends on the edge's node
             for a, b in zip(path.nodes[:-1], path.nodes[1:], strict=True):
                 if np.allclose(dmg.nodes[b].p, reached, atol=1e-9):
@@ -305,7 +305,7 @@ def _merged(
     pp = int(dmg.cloud.push_point(g1[None], g2[None], t[None])[0])
     if pp < 0 or not motion_cone_ok(dmg.cloud, dmg.params, np.array([pp]), t[None])[0]:
         return None
-    c, n = dmg.cloud.points[pp] - (g1 + g2) / 2, dmg.cloud.normals[pp]
+    c, n = dmg.cloud.points[pp] - (g1 + g2) / 2, pad_normal(dmg.cloud, pp, t)
     if not dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]):
         return None
     return Motion(

@@ -39,7 +39,7 @@ from dmg_planner.geometry import (
     unit,
 )
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import theta_runs
+from dmg_planner.gripper import pad_normal, theta_runs
 from dmg_planner.motions import Motion
 
 CHUNK = 4  # grasps along a shortcut whose Theta is computed at once (the search stops at a blocked one)
@@ -178,7 +178,7 @@ class _Search:
             return (1 << (self.A.n + 1)) - 1
         c = self.dmg.cloud.points[pp] - (self.W[i][0] + self.W[i][1]) / 2
         t = self.W[j][0] - self.W[i][0]  # both fingers move by t (Q fixed)
-        n = self.dmg.cloud.normals[pp]
+        n = pad_normal(self.dmg.cloud, pp, t)
         return self.A.bits(self.dmg.gripper.pusher_can_push(c, t, n, self.A.x, self.A.z))
 
     def _shortcut(self, i: int, j: int) -> list | None:
