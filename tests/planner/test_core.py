@@ -382,3 +382,32 @@ def test_plans_push_the_box_only_where_the_pusher_clears_the_holding_fingers():
                 n = box.normals[box.nearest(m.push_point[None])[1][0]]
                 assert dmg.gripper.pusher_can_push(c, t, n, G.R[:, 0], G.R[:, 2]), (dx, c, t)
             G = after
+
+
+def test_on_a_reconstructed_face_the_pad_lies_square_to_the_push():
+    """The box's +x face reconstructed (f 0.5) with its normals tilted 30 degrees (as completion's
+    often are): the executor lays its pad square to the push there (PushSettings.flat_min_f), so a
+    30 mm slide ending 14.6 mm beside the grasp centre is one push; with the pad on the tilted
+    normals it would reach 4 mm further towards the holding finger and the push would be refused.
+    Catches: the planner's reach test on the cloud's normal where the executor does not use it."""
+    from dmg_perception.shapes import make_box
+    from dmg_planner.gripper import PAD_FLAT_MIN_F, pad_normal
+
+    P, N = make_box(*BOX).sample_surface(20000, rng=0)
+    face = P[:, 0] > BOX[0] / 2 - 1e-6
+    tilt = np.radians(30)
+    N = N.copy()
+    N[face] = [np.cos(tilt), 0.0, np.sin(tilt)]
+    cloud = ObjectCloud(P, N, np.where(face, 0.5, 1.0))
+    Gi = Grasp([0, -0.015, 0], [0, 0.015, 0], [1, 0, 0, 0])
+    Gd = Grasp([0.030, -0.015, 0], [0.030, 0.015, 0], [1, 0, 0, 0])
+    dmg = new_dmg(cloud)
+    res = plan(dmg, Gi, Gd, "shortest")
+    assert res.success, res.message
+    assert [m.type for m in res.motions] == ["translation"]
+    pp = cloud.nearest(res.motions[0].push_point[None])[1][0]
+    assert cloud.f[pp] < PAD_FLAT_MIN_F
+    assert np.allclose(pad_normal(cloud, pp, np.array([0.03, 0, 0])), [1, 0, 0])
+    x, z = np.eye(3)[0], np.eye(3)[2]
+    c = res.motions[0].push_point
+    assert not dmg.gripper.pusher_can_push(c, [0.03, 0, 0], cloud.normals[pp], x, z)  # on the tilted normal
