@@ -248,13 +248,17 @@ def unpressable_edge(dmg: OnlineDMG, path: Path, motions: list[Motion], Gi: Gras
     None. fewest_motions only makes pushes that pass; the edge-by-edge M of to_motions may keep one
     where no common angle of its nodes that Theta lets the gripper turn to reaches it."""
     g1, g2, R = Gi.g1.copy(), Gi.g2.copy(), Gi.R.copy()
+    pushes = [m for m in motions if m.type == "translation"]
+    if not pushes:
+        return None
+    index = iter(dmg.cloud.nearest(np.array([m.push_point for m in pushes], float))[1])  # (one query)
     for m in motions:
         if m.type == "rotation":
             R = axis_angle_matrix(unit(g2 - g1), m.angle) @ R
             continue
         new1, new2 = np.asarray(m.finger1, float), np.asarray(m.finger2, float)
         t = (new1 + new2) / 2 - (g1 + g2) / 2
-        pp = int(dmg.cloud.nearest(np.asarray(m.push_point, float)[None])[1][0])
+        pp = int(next(index))
         c = np.asarray(m.push_point, float) - (g1 + g2) / 2
         if not dmg.gripper.pusher_can_push(c, t, pad_normal(dmg.cloud, pp, t), R[:, 0], R[:, 2]):
             reached = new1 if path.principal == 1 else new2  # the principal finger ends on the edge's node

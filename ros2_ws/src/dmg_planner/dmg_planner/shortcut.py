@@ -176,10 +176,25 @@ class _Search:
         (every state without params.pusher_reach)."""
         if not self.dmg.params.pusher_reach:
             return (1 << (self.A.n + 1)) - 1
-        c = self.dmg.cloud.points[pp] - (self.W[i][0] + self.W[i][1]) / 2
-        t = self.W[j][0] - self.W[i][0]  # both fingers move by t (Q fixed)
-        n = pad_normal(self.dmg.cloud, pp, t)
-        return self.A.bits(self.dmg.gripper.pusher_can_push(c, t, n, self.A.x, self.A.z))
+        A, Wi, Wj = self.A, self.W[i], self.W[j]
+
+        def states() -> int:
+            c = self.dmg.cloud.points[pp] - (Wi[0] + Wi[1]) / 2
+            t = Wj[0] - Wi[0]  # both fingers move by t (Q fixed)
+            n = pad_normal(self.dmg.cloud, pp, t)
+            return A.bits(self.dmg.gripper.pusher_can_push(c, t, n, A.x, A.z))
+
+        # (the same pushes recur in replans on a stored graph: the key holds all it reads)
+        key = (
+            "reach",
+            int(pp),
+            Wi[0].tobytes(),
+            Wi[1].tobytes(),
+            Wj[0].tobytes(),
+            A.x.tobytes(),
+            A.z.tobytes(),
+        )
+        return self.dmg.memoized(key, states)
 
     def _shortcut(self, i: int, j: int) -> list | None:
         """The straight push W_i -> W_j before its Theta along the way: None when its swept contacts
