@@ -262,10 +262,8 @@ def unpressable_edge(dmg: OnlineDMG, path: Path, motions: list[Motion], Gi: Gras
         c = np.asarray(m.push_point, float) - (g1 + g2) / 2
         if not dmg.gripper.pusher_can_push(c, t, pad_normal(dmg.cloud, pp, t), R[:, 0], R[:, 2]):
             reached = new1 if path.principal == 1 else new2  # the principal finger ends on the edge's node
-            for a, b in zip(path.nodes[:-1], path.nodes[1:], strict=True):
-                if np.allclose(dmg.nodes[b].p, reached, atol=1e-9):
-                    return a, b
-            return path.nodes[0], path.nodes[1]  # (not reached: a merged push passed the same test)
+            k = int(np.argmin([np.linalg.norm(dmg.nodes[b].p - reached) for b in path.nodes[1:]]))
+            return path.nodes[k], path.nodes[k + 1]
         g1, g2 = new1, new2
     return None
 
