@@ -28,13 +28,13 @@ from dmg_executor.exceptions import PushPlanningError
 from dmg_executor.executor import Executor
 from dmg_executor.scenario import push_tasks
 from dmg_executor.sim import HOLD_ARMS
-from dmg_planner.gripper import GripperModel
+from dmg_planner.gripper import PUSHER_MARGIN, GripperModel
 from dmg_planner.planner import new_dmg, plan
 
 
 def start_only() -> None:
     """The push point tested at the push's start only (the reach model before the whole-push test)."""
-    GripperModel.pusher_can_push_at = lambda self, cx, cz, tx, tz, nx, nz, margin=0.008: (
+    GripperModel.pusher_can_push_at = lambda self, cx, cz, tx, tz, nx, nz, margin=PUSHER_MARGIN: (
         self.pusher_can_reach_at(*np.broadcast_arrays(np.asarray(cx, float), np.asarray(cz, float)), margin)
     )
 

@@ -30,7 +30,7 @@ from dmg_perception.shapes import pose
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.geometry import axis_angle_matrix, unit
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import PAD_FLAT_MIN_F, GripperModel
+from dmg_planner.gripper import PAD_FLAT_MIN_F, GripperModel, pad_normal
 from dmg_planner.motions import Motion
 
 FINGER_DEPTH = 0.008  # pad thickness: closed pads' outer faces lie this far from the tcp along +-y [m]
@@ -197,13 +197,10 @@ def translation_push(
     t = np.asarray(m.finger1, float) - G.g1
     d = unit(np.asarray(m.push_direction, float))
     c = np.asarray(m.push_point, float)
-    n = -d
-    if cloud is not None:
-        i = cloud.nearest(c[None])[1][0]
-        if cloud.f[i] >= s.flat_min_f:
-            n = cloud.normals[i]
-    check_reach(index, "translation", c, G, s.reach, after=grasp_after(G, m), normal_O=n)
-    return Push(index, MotionType.TRANSLATION, c, d, n, float(np.linalg.norm(t)), 0.0, G, grasp_after(G, m))
+    n = -d if cloud is None else pad_normal(cloud, cloud.nearest(c[None])[1][0], -d, s.flat_min_f)
+    after = grasp_after(G, m)
+    check_reach(index, "translation", c, G, s.reach, after=after, normal_O=n)
+    return Push(index, MotionType.TRANSLATION, c, d, n, float(np.linalg.norm(t)), 0.0, G, after)
 
 
 def rotation_push(index: int, m: Motion, G: Grasp, cloud: ObjectCloud, s: PushSettings) -> Push:

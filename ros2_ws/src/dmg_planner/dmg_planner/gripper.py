@@ -60,10 +60,10 @@ PUSH_TIP_MARGIN = 0.003
 PAD_FLAT_MIN_F = 0.9
 
 
-def pad_normal(cloud, pp: int, t: np.ndarray) -> np.ndarray:
+def pad_normal(cloud, pp: int, t: np.ndarray, flat_min_f: float = PAD_FLAT_MIN_F) -> np.ndarray:
     """The outward normal the pusher's pad is laid against at push point pp of a translation by t:
-    the cloud's where f >= PAD_FLAT_MIN_F, else square to the push (along t: the push direction is -t)."""
-    if cloud.f[pp] >= PAD_FLAT_MIN_F:
+    the cloud's where f >= flat_min_f, else square to the push (along t: the push direction is -t)."""
+    if cloud.f[pp] >= flat_min_f:
         return cloud.normals[pp]
     return np.asarray(t, float) / max(float(np.linalg.norm(t)), 1e-12)
 
