@@ -193,3 +193,45 @@ def test_a_translations_pad_is_square_to_the_push_where_the_cloud_is_reconstruct
         if flat_min_f:
             assert np.allclose(G.g1, GI.g1 + [0.015, 0, 0], atol=5e-4), G.g1
     assert turned[0.9] < 0.2 and turned[0.0] > 1.0, turned
+
+
+def test_the_planner_makes_no_push_whose_pad_would_lie_inside_the_object(setup):
+    """The box reconstructed (f 0.5, as completion marks what it fills in), held 11.5 mm above its
+    bottom face; the desired grasp 8 mm along +x and 4 mm down. The straight push's ray leaves the
+    box through the bottom face 63 degrees off its normal (test (3) lets a reconstructed point
+    through at 66), and there the pad, square to the push, would lie inside the box: the executor
+    refuses that push with its collision check (the pusher meets the object), and gripper.pad_fits
+    says so too. The planner's plan has no such push, and the executor plans every push of it.
+    Catches: pad_fits not applied to the shortcut's, the merged or the graph's pushes of M."""
+    from dmg_planner.gripper import pad_fits, pad_normal
+    from dmg_planner.params import PARTIAL_SHAPE
+    from dmg_planner.planner import new_dmg, plan
+
+    ex, shape, _, q0 = setup
+    P, N = shape.sample_surface(20000, rng=0)
+    cloud = ObjectCloud(P, N, np.full(len(P), 0.5))
+    Gi = Grasp([0, -0.015, -0.025], [0, 0.015, -0.025], [1, 0, 0, 0])
+    t = np.array([0.008, 0.0, -0.004])
+    Gd = Grasp(Gi.g1 + t, Gi.g2 + t, [1, 0, 0, 0])
+    pp = int(cloud.push_point(Gi.g1[None], Gi.g2[None], t[None])[0])
+    assert cloud.points[pp][2] < -BOX[2] / 2 + 1e-3  # on the bottom face
+    assert not pad_fits(cloud, pp, pad_normal(cloud, pp, t))
+    straight = Motion(
+        "translation",
+        finger1=Gd.g1,
+        finger2=Gd.g2,
+        push_point=cloud.points[pp],
+        push_direction=-t / np.linalg.norm(t),
+    )
+    with pytest.raises(PushPlanningError, match="collision between gripper_l_[a-z_0-9]* and object"):
+        ex.plan(q0, [straight], Gi, cloud)
+
+    res = plan(new_dmg(cloud, PARTIAL_SHAPE), Gi, Gd, "shortest")
+    assert res.success, res.message
+    G = Gi
+    for m in res.motions:
+        if m.type == "translation":
+            k = int(cloud.nearest(m.push_point[None])[1][0])
+            assert pad_fits(cloud, k, pad_normal(cloud, k, np.asarray(m.finger1) - G.g1)), m
+            G = Grasp(m.finger1, m.finger2, G.q_wxyz)
+    ex.plan(q0, res.motions, Gi, cloud)  # every push can be made

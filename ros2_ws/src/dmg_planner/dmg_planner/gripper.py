@@ -58,6 +58,16 @@ PUSH_TIP_MARGIN = 0.003
 # known), square to the push where it is less (a reconstructed normal is often tens of degrees off);
 # dmg_executor's PushSettings.flat_min_f
 PAD_FLAT_MIN_F = 0.9
+# [m] the pad laid at a push point (pad_normal) needs room: no cloud point less than PAD_CLEAR_RADIUS
+# from the contact across the pad may lie more than PAD_CLEAR_DEPTH in front of it (up to
+# PAD_CLEAR_REACH). The pressing finger covers at least PAD_CLEAR_RADIUS round its contact whichever
+# way it points (its tip is PushSettings.pad_offset, 6 mm, beyond it). A pad square to the push where
+# the push's ray leaves a reconstructed side at a grazing angle lies inside the object. Fitted on the
+# translations of the demo's closed loop on 20 frames of out/bags/hammer_40: of 28 the executor refused
+# with the pusher in the object, this rule refuses 27; of 73 it planned, 5 (docs/PLANNER.md)
+PAD_CLEAR_RADIUS = 0.006
+PAD_CLEAR_DEPTH = 0.006
+PAD_CLEAR_REACH = 0.02
 
 
 def pad_normal(cloud, pp: int, t: np.ndarray, flat_min_f: float = PAD_FLAT_MIN_F) -> np.ndarray:
@@ -66,6 +76,17 @@ def pad_normal(cloud, pp: int, t: np.ndarray, flat_min_f: float = PAD_FLAT_MIN_F
     if cloud.f[pp] >= flat_min_f:
         return cloud.normals[pp]
     return np.asarray(t, float) / max(float(np.linalg.norm(t)), 1e-12)
+
+
+def pad_fits(cloud, pp: int, n: np.ndarray) -> bool:
+    """Whether the pusher's pad laid at push point pp with outward normal n (pad_normal) has room
+    there: no cloud point within PAD_CLEAR_RADIUS of the contact across the pad lies more than
+    PAD_CLEAR_DEPTH (and less than PAD_CLEAR_REACH) in front of its face (beyond the paper)."""
+    c = cloud.points[pp]
+    near = cloud.points[cloud.tree.query_ball_point(c, PAD_CLEAR_REACH)] - c
+    h = near @ np.asarray(n, float)
+    across2 = np.einsum("ij,ij->i", near, near) - h * h
+    return not bool(np.any((h > PAD_CLEAR_DEPTH) & (across2 < PAD_CLEAR_RADIUS**2)))
 
 
 @dataclass

@@ -11,7 +11,7 @@ import numpy as np
 from dmg_planner.dmg import LINE_COS, OnlineDMG, TaskNodes, motion_cone_ok
 from dmg_planner.geometry import angle_about, axis_angle_matrix, cross3, matrix_to_quat, unit
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import pad_normal, roll_bins
+from dmg_planner.gripper import pad_fits, pad_normal, roll_bins
 from dmg_planner.motions import Motion
 from dmg_planner.shortcut import fewest_motions
 
@@ -244,8 +244,8 @@ def to_motions(dmg: OnlineDMG, path: Path, Gi: Grasp, Gd: Grasp) -> tuple[list[M
 
 def unpressable_edge(dmg: OnlineDMG, path: Path, motions: list[Motion], Gi: Grasp) -> tuple[int, int] | None:
     """Beyond the paper: the first edge of the path whose translation in M no pusher can press all
-    along at the angle M holds there (GripperModel.pusher_can_push, as the executor checks it), or
-    None. fewest_motions only makes pushes that pass; the edge-by-edge M of to_motions may keep one
+    along at the angle M holds there (GripperModel.pusher_can_push, as the executor checks it) or
+    where its pad has no room (gripper.pad_fits), or None. fewest_motions only makes pushes that pass; the edge-by-edge M of to_motions may keep one
     where no common angle of its nodes that Theta lets the gripper turn to reaches it."""
     g1, g2, R = Gi.g1.copy(), Gi.g2.copy(), Gi.R.copy()
     pushes = [m for m in motions if m.type == "translation"]
@@ -259,8 +259,8 @@ def unpressable_edge(dmg: OnlineDMG, path: Path, motions: list[Motion], Gi: Gras
         new1, new2 = np.asarray(m.finger1, float), np.asarray(m.finger2, float)
         t = (new1 + new2) / 2 - (g1 + g2) / 2
         pp = int(next(index))
-        c = np.asarray(m.push_point, float) - (g1 + g2) / 2
-        if not dmg.gripper.pusher_can_push(c, t, pad_normal(dmg.cloud, pp, t), R[:, 0], R[:, 2]):
+        c, n = np.asarray(m.push_point, float) - (g1 + g2) / 2, pad_normal(dmg.cloud, pp, t)
+        if not dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]) or not pad_fits(dmg.cloud, pp, n):
             reached = new1 if path.principal == 1 else new2  # the principal finger ends on the edge's node
             k = int(np.argmin([np.linalg.norm(dmg.nodes[b].p - reached) for b in path.nodes[1:]]))
             return path.nodes[k], path.nodes[k + 1]
@@ -308,7 +308,7 @@ def _merged(
     if pp < 0 or not motion_cone_ok(dmg.cloud, dmg.params, np.array([pp]), t[None])[0]:
         return None
     c, n = dmg.cloud.points[pp] - (g1 + g2) / 2, pad_normal(dmg.cloud, pp, t)
-    if not dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]):
+    if not dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]) or not pad_fits(dmg.cloud, pp, n):
         return None
     return Motion(
         "translation",

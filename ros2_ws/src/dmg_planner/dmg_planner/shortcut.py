@@ -39,7 +39,7 @@ from dmg_planner.geometry import (
     unit,
 )
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import pad_normal, theta_runs
+from dmg_planner.gripper import pad_fits, pad_normal, theta_runs
 from dmg_planner.motions import Motion
 
 CHUNK = 4  # grasps along a shortcut whose Theta is computed at once (the search stops at a blocked one)
@@ -208,7 +208,7 @@ class _Search:
         key = (  # what the straight push's geometry depends on (shortcuts between graph nodes recur in replans)
             "straight", W[i][0].tobytes(), W[i][1].tobytes(), W[j][0].tobytes(), W[j][1].tobytes(),
             self.A.u.tobytes(), self.path.principal, f_min, p.le, p.zeta, p.f_relax, p.f_certain, p.xi,
-            p.xi_uncertain, p.tnp,
+            p.xi_uncertain, p.tnp, p.pusher_reach,
         )  # fmt: skip
         found = dmg.memoized(key, lambda: self._straight(i, j, t, f_min))
         if found is None:
@@ -221,7 +221,8 @@ class _Search:
 
     def _straight(self, i: int, j: int, t: np.ndarray, f_min: float) -> tuple | None:
         """(push point, swept contacts, openings) of the straight push W_i -> W_j by t, or None when its
-        swept contacts leave the object or its opening the gripper's range, or its push point fails (3)."""
+        swept contacts leave the object or its opening the gripper's range, or its push point fails (3)
+        or has no room for the pusher's pad (gripper.pad_fits, with params.pusher_reach)."""
         dmg, W = self.dmg, self.W
         swept = _swept(dmg, self.path, W, self.A, i, j, f_min)
         if swept is None:
@@ -229,6 +230,8 @@ class _Search:
         pp = int(dmg.cloud.push_point(W[i][0][None], W[i][1][None], t[None])[0])
         if pp < 0 or not motion_cone_ok(dmg.cloud, dmg.params, np.array([pp]), t[None])[0]:
             return None
+        if dmg.params.pusher_reach and not pad_fits(dmg.cloud, pp, pad_normal(dmg.cloud, pp, t)):
+            return None  # the pusher's pad has no room at the push point
         return pp, *swept
 
 
