@@ -11,6 +11,7 @@ from dmg_executor.arms import DualArm
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import Executor
 from dmg_executor.feedback import (
+    ContactOffset,
     LoopSettings,
     TagGrasp,
     grasp_errors,
@@ -204,6 +205,33 @@ def test_a_push_that_meets_the_object_late_is_learned_and_the_correction_lengthe
         if reach:
             assert loop.corrections >= 1 and "later than the cloud said" in loop.message, loop.message
     assert ends[0.015] < 0.002 and ends[0.0] > 0.004, ends
+
+
+def test_the_learned_offset_lengthens_a_push_by_what_its_own_point_needs():
+    """A slide pushed at x = -120 mm along +x met the object 10 mm late: the true end lies at about
+    -110 mm. A correction pushed at the same point is 10 mm longer; one pushed 4 mm further along
+    the push (the top edge of the completed end, as on the demo's frames) 6 mm longer, one 3 mm
+    nearer the pusher 13 mm, one beyond the true end not at all, one in another direction or far
+    away not at all. Catches a constant lengthening (it overshot by 6 mm on frame 10 of hammer_40)."""
+    offset = ContactOffset(np.array([-0.120, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), 0.010)
+    G = Grasp([-0.02, -0.015, 0.0], [-0.02, 0.015, 0.0], [1, 0, 0, 0])
+    s = LoopSettings()
+
+    def slide(x: float, d=(1.0, 0.0, 0.0), z: float = 0.0) -> Motion:
+        t = np.array([-0.005, 0.0, 0.0])  # the fingers 5 mm along -x: the object pushed along +x
+        return Motion(
+            "translation", finger1=G.g1 + t, finger2=G.g2 + t, push_point=[x, 0.0, z], push_direction=d
+        )
+
+    def extra(m: Motion) -> float:
+        return float(np.linalg.norm(offset.lengthened(m, G, s).finger1 - G.g1) - 0.005)
+
+    assert abs(extra(slide(-0.120)) - 0.010) < 1e-9
+    assert abs(extra(slide(-0.116, z=0.007)) - 0.006) < 1e-9
+    assert abs(extra(slide(-0.123)) - 0.013) < 1e-9
+    assert abs(extra(slide(-0.108))) < 1e-12
+    assert abs(extra(slide(-0.120, d=(0.0, 0.0, 1.0)))) < 1e-12
+    assert abs(extra(slide(-0.100))) < 1e-12  # 20 mm away: beyond offset_reach_m
 
 
 def test_a_replan_whose_pushes_cannot_be_made_is_dropped_for_the_plan_in_hand(setup):

@@ -105,18 +105,22 @@ class ContactOffset:
         )
 
     def lengthened(self, m: Motion, G: Grasp, s: LoopSettings) -> Motion:
-        """m from G, its slide longer by `lost` when it pushes where this offset was seen."""
+        """m from G, its slide longer where it pushes near where this offset was seen: the true
+        surface there is taken to be the plane square to the push `lost` beyond the planned contact,
+        so a push point that much further along the push direction needs that much less (at most
+        s.offset_max_m, never shorter than planned)."""
         if m.type != "translation" or m.push_point is None or self.lost <= 0:
             return m
-        d = np.asarray(m.push_direction, float)
-        near = np.linalg.norm(np.asarray(m.push_point, float) - self.push_point) <= s.offset_reach_m
+        d, c = np.asarray(m.push_direction, float), np.asarray(m.push_point, float)
+        near = np.linalg.norm(c - self.push_point) <= s.offset_reach_m
         if not (near and float(d @ self.push_direction) / np.linalg.norm(d) >= 0.9):
             return m
         t = np.asarray(m.finger1, float) - G.g1
         run = float(np.linalg.norm(t))
-        if run < 1e-9:
+        more = float(np.clip(self.lost - (c - self.push_point) @ self.push_direction, 0.0, s.offset_max_m))
+        if run < 1e-9 or more <= 0:
             return m
-        extra = self.lost * t / run
+        extra = more * t / run
         return replace(
             m, finger1=np.asarray(m.finger1, float) + extra, finger2=np.asarray(m.finger2, float) + extra
         )
