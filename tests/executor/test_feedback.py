@@ -150,16 +150,42 @@ def test_a_measurement_far_off_the_plan_is_looked_at_again_and_otherwise_not_bel
     assert grasp_errors(loop.reached, GD)[0] < 0.002
 
     sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
+    flips = []
 
-    def always_off():
+    def always_off():  # flipped every time, never to the same place twice
+        flips.append(1)
         G = sim.grasp()
-        return Grasp(G.g1 + [0.05, 0, 0], G.g2 + [0.05, 0, 0], G.q_wxyz)
+        off = [0.05 if len(flips) % 2 else -0.05, 0, 0]
+        return Grasp(G.g1 + off, G.g2 + off, G.q_wxyz)
 
     loop = run_closed_loop(
         ex, sim, motions, GI, GD, cloud, always_off, replanner(dmg), LoopSettings(sense_tries=2)
     )
     assert not loop.measured and loop.replans == 0 and loop.corrections == 0, loop.message
     assert grasp_errors(loop.reached, GD)[0] < 1e-6  # the planned grasp
+
+
+def test_a_slip_far_off_the_plan_seen_twice_is_believed(setup):
+    """A real slip of 3 cm: two looks give the same grasp far off the plan (a flip would not). The
+    measurement is believed and the loop stops going on as planned: it does not report the planned
+    grasp. Catches a gate that throws away every measurement more than outlier_m off the plan
+    (the demo then ran blind and ended 6.4 cm off, reporting 0.00 cm)."""
+    import itertools
+
+    from dmg_executor.feedback import _measure
+
+    planned = Grasp([0.0, -0.015, 0.0], [0.0, 0.015, 0.0], [1, 0, 0, 0])
+    slipped = Grasp([0.03, -0.015, 0.0], [0.03, 0.015, 0.0], [1, 0, 0, 0])
+    noise = itertools.cycle([0.0, 0.001, -0.001])
+
+    def looks():
+        d = [next(noise), 0.0, 0.0]
+        return Grasp(slipped.g1 + d, slipped.g2 + d, slipped.q_wxyz)
+
+    G, measured, set_aside = _measure(looks, planned, LoopSettings())
+    assert measured and set_aside == 0 and abs(G.g1[0] - 0.031) < 1e-9
+    G, measured, _ = _measure(looks, planned, LoopSettings(agree_m=0.0))
+    assert not measured and np.allclose(G.g1, planned.g1)
 
 
 def test_a_new_view_comes_into_the_object_frame_with_the_measured_grasp(setup):

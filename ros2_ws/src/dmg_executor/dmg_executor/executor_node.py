@@ -19,7 +19,7 @@ the stored graph is reused, no cloud sent), and a last corrective plan runs whil
 desired grasp (feedback.LoopSettings: `replan_tol_m`, `replan_tol_pct`, `goal_tol_m`,
 `goal_tol_pct`, `max_replans`, `max_corrections`; a measurement more than `outlier_m` off the
 planned grasp is looked at again in a new image, `sense_tries` times in all, and not believed if
-none comes closer; a new plan whose pushes the arms cannot make is asked again with the desired
+none comes closer or agrees with another within `agree_m`; a new plan whose pushes the arms cannot make is asked again with the desired
 grasp at the depth held now, within `keep_depth_m`). Each detection is published on `~/tag_pose`
 (PoseStamped in the camera's frame, as apriltag_ros gives the tag pose). Without a tag in view the
 motions count as planned (open loop), and the result says so.
@@ -83,7 +83,7 @@ class ExecutorNode(Node):
             "goal_tol_m": LoopSettings.goal_tol_m, "goal_tol_pct": LoopSettings.goal_tol_pct,
             "max_replans": LoopSettings.max_replans, "max_corrections": LoopSettings.max_corrections,
             "outlier_m": LoopSettings.outlier_m, "sense_tries": LoopSettings.sense_tries,
-            "keep_depth_m": LoopSettings.keep_depth_m,
+            "agree_m": LoopSettings.agree_m, "keep_depth_m": LoopSettings.keep_depth_m,
             "update_from_views": False, "view_topic": "/perception/completed_cloud", "view_wait_s": 5.0,
         }.items():  # fmt: skip
             self.declare_parameter(k, v)
@@ -257,7 +257,7 @@ class ExecutorNode(Node):
         self.views_sent = 0
         settings = LoopSettings(**{k: self.p(k) for k in (
             "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
-            "outlier_m", "sense_tries", "keep_depth_m",
+            "outlier_m", "sense_tries", "agree_m", "keep_depth_m",
         )})  # fmt: skip
         loop = run_closed_loop(
             self.core, _RosRobot(self), motions, Gi, Gd, cloud, sense,

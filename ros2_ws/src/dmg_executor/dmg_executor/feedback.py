@@ -53,6 +53,7 @@ class LoopSettings:
     # a measurement this far (err_p) off the motion's planned grasp is not believed ...
     outlier_m: float = 0.02
     sense_tries: int = 3  # ... and the tag is looked at again, at most this many times in all
+    agree_m: float = 0.005  # ... unless two looks agree within this (err_p): then it is a real slip
     # a translation pushed near where an earlier one was (push points this close, directions within
     # ~25 deg) is lengthened by the travel that one lost: the pusher met the object that much later
     # than the cloud said (a completed end lies 5 to 9 mm off the true one); at most offset_max
@@ -70,8 +71,8 @@ class LoopSettings:
                 raise ExecutorError(f"{name} must be positive, got {getattr(self, name)}")
         if self.max_replans < 0 or self.max_corrections < 0:
             raise ExecutorError("max_replans and max_corrections must be 0 or more")
-        if not self.outlier_m > 0 or self.sense_tries < 1:
-            raise ExecutorError("outlier_m must be positive and sense_tries at least 1")
+        if not self.outlier_m > 0 or self.sense_tries < 1 or not self.agree_m >= 0:
+            raise ExecutorError("outlier_m must be positive, agree_m 0 or more and sense_tries at least 1")
         if self.offset_reach_m < 0 or self.offset_max_m < 0:
             raise ExecutorError("offset_reach_m and offset_max_m must be 0 or more (0: not learned)")
         if self.keep_depth_m < 0:
@@ -191,21 +192,24 @@ def retargeted(motions: list[Motion], planned: Grasp, G: Grasp) -> list[Motion]:
 
 
 def _measure(sense: Callable[[], Grasp], planned: Grasp, s: LoopSettings) -> tuple[Grasp, bool, int]:
-    """(grasp, measured, measurements rejected): the first measurement within s.outlier_m of the
-    planned grasp, looking again (a new image) after one that is not seen or is further off, at most
-    s.sense_tries times; the planned grasp (not measured) when none is. In the demo a 20 mm tag seen
-    from 1.2 m, 15 cm from the grasp, sometimes put the measured grasp 4 to 7 cm off a truth that was
-    on plan (most likely a wrong tilt: IPPE's two-fold ambiguity of a small square); a push does not."""
-    rejected = 0
+    """(grasp, measured, measurements set aside): the first measurement within s.outlier_m of the
+    planned grasp, or one further off that an earlier look agrees with within s.agree_m (a real
+    slip: two images, one grasp); looking again (a new image) after one that is not seen or is far
+    off and alone, at most s.sense_tries times; the planned grasp (not measured) when none is
+    believed. A 6-DoF tag pose of a small tag can flip by tens of degrees (IPPE's two-fold
+    ambiguity), which 15 cm from the grasp moves it by centimetres, but not to the same place twice."""
+    far: list[Grasp] = []
     for _ in range(s.sense_tries):
         try:
             G = sense()
         except TagNotVisible:
             continue
         if grasp_errors(G, planned)[0] <= s.outlier_m:
-            return G, True, rejected
-        rejected += 1
-    return planned, False, rejected
+            return G, True, len(far)
+        if any(grasp_errors(G, F)[0] <= s.agree_m for F in far):
+            return G, True, len(far) - 1  # the look it agrees with was right
+        far.append(G)
+    return planned, False, len(far)
 
 
 def view_in_object_frame(
