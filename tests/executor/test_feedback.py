@@ -165,6 +165,32 @@ def test_a_measurement_far_off_the_plan_is_looked_at_again_and_otherwise_not_bel
     assert grasp_errors(loop.reached, GD)[0] < 1e-6  # the planned grasp
 
 
+def test_a_tag_hidden_by_the_parked_pusher_is_looked_at_from_another_park(setup):
+    """The tag is seen only while the pusher's first joint is turned away from where it waited (as
+    the parked forearm covered the hammer's head on the demo's frames): the loop parks the pusher
+    elsewhere and measures every motion. With park_turn 0 it measures none. Catches the other
+    parks not tried, or tried when the tag was seen."""
+    ex, shape, cloud, q0, dmg, motions = setup
+    j = ex.arms.arm(ex.pusher).q_idx[0]
+    for turn in (0.5, 0.0):
+        sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
+        looks = []
+
+        def hidden_at_rest():
+            looks.append(1)
+            if abs(sim.joint_positions()[j] - q0[j]) < 0.1:
+                raise TagNotVisible(0)  # covered by the parked pusher
+            return sim.grasp()
+
+        loop = run_closed_loop(
+            ex, sim, motions, GI, GD, cloud, hidden_at_rest, replanner(dmg), LoopSettings(park_turn=turn)
+        )
+        seen = [r.measured is not None for r in loop.reports]
+        assert loop.motions_done == len(motions), loop.message
+        assert all(seen) if turn else not any(seen), (turn, loop.message)
+        assert grasp_errors(sim.grasp(), GD)[0] < 0.002
+
+
 def test_a_slip_far_off_the_plan_seen_twice_is_believed(setup):
     """A real slip of 3 cm: two looks give the same grasp far off the plan (a flip would not). The
     measurement is believed and the loop stops going on as planned: it does not report the planned

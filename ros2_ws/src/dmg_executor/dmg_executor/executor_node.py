@@ -84,6 +84,7 @@ class ExecutorNode(Node):
             "max_replans": LoopSettings.max_replans, "max_corrections": LoopSettings.max_corrections,
             "outlier_m": LoopSettings.outlier_m, "sense_tries": LoopSettings.sense_tries,
             "agree_m": LoopSettings.agree_m, "keep_depth_m": LoopSettings.keep_depth_m,
+            "park_turn": LoopSettings.park_turn,
             "update_from_views": False, "view_topic": "/perception/completed_cloud", "view_wait_s": 5.0,
         }.items():  # fmt: skip
             self.declare_parameter(k, v)
@@ -257,7 +258,7 @@ class ExecutorNode(Node):
         self.views_sent = 0
         settings = LoopSettings(**{k: self.p(k) for k in (
             "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
-            "outlier_m", "sense_tries", "agree_m", "keep_depth_m",
+            "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "park_turn",
         )})  # fmt: skip
         loop = run_closed_loop(
             self.core, _RosRobot(self), motions, Gi, Gd, cloud, sense,

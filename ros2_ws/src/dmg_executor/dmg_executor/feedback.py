@@ -54,6 +54,9 @@ class LoopSettings:
     outlier_m: float = 0.02
     sense_tries: int = 3  # ... and the tag is looked at again, at most this many times in all
     agree_m: float = 0.005  # ... unless two looks agree within this (err_p): then it is a real slip
+    # the tag not seen at all with the pusher parked where it waited: look again with the pusher's first
+    # two joints turned by this much either way, in turn [rad] (0: never)
+    park_turn: float = 0.5
     # a translation pushed near where an earlier one was (push points this close, directions within
     # ~25 deg) is lengthened by the travel that one lost: the pusher met the object that much later
     # than the cloud said (a completed end lies 5 to 9 mm off the true one); at most offset_max
@@ -75,6 +78,8 @@ class LoopSettings:
             raise ExecutorError("outlier_m must be positive, agree_m 0 or more and sense_tries at least 1")
         if self.offset_reach_m < 0 or self.offset_max_m < 0:
             raise ExecutorError("offset_reach_m and offset_max_m must be 0 or more (0: not learned)")
+        if not self.park_turn >= 0:
+            raise ExecutorError(f"park_turn must be 0 or more, got {self.park_turn}")
         if self.keep_depth_m < 0:
             raise ExecutorError("keep_depth_m must be 0 or more (0: the desired grasp's depth always)")
 
@@ -353,6 +358,20 @@ def _pushes(
     return ex.plan(robot.joint_positions(), motions, G, cloud), m0
 
 
+def _other_parks(ex: Executor, q_rest: np.ndarray, s: LoopSettings) -> list[np.ndarray]:
+    """Where else the pusher can wait when the tag is not seen with it parked at q_rest: its first
+    two joints turned by +-s.park_turn [rad] in turn (the arm swung aside or raised; robot-agnostic,
+    each park collision-checked by Executor.park)."""
+    idx = ex.arms.arm(ex.pusher).q_idx
+    out = []
+    for j in idx[:2]:
+        for sign in (1.0, -1.0):
+            q = np.array(q_rest, float)
+            q[j] += sign * s.park_turn
+            out.append(q)
+    return out if s.park_turn > 0 else []
+
+
 def run_closed_loop(
     ex: Executor,
     robot: Robot,
@@ -438,6 +457,12 @@ def run_closed_loop(
         done += 1
         ex.park(robot, q_rest, planned)  # the pusher out of the camera's view of the tag
         G, measured, rejected = _measure(sense, planned, s)
+        for q_other in [] if measured or rejected else _other_parks(ex, q_rest, s):
+            # not seen at all: the parked pusher may hide the tag; look from another park
+            if ex.park(robot, q_other, planned):
+                G, measured, rejected = _measure(sense, planned, s)
+                if measured or rejected:
+                    break
         outliers += rejected
         if measured and s.offset_reach_m > 0:
             offset = ContactOffset.of(run0, before, G, s) or offset
