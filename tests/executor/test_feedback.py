@@ -174,10 +174,8 @@ def test_a_tag_hidden_by_the_parked_pusher_is_looked_at_from_another_park(setup)
     j = ex.arms.arm(ex.pusher).q_idx[0]
     for turn in (0.5, 0.0):
         sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
-        looks = []
 
-        def hidden_at_rest():
-            looks.append(1)
+        def hidden_at_rest(sim=sim):
             if abs(sim.joint_positions()[j] - q0[j]) < 0.1:
                 raise TagNotVisible(0)  # covered by the parked pusher
             return sim.grasp()
