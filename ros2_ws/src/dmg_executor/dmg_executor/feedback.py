@@ -362,14 +362,15 @@ def _other_parks(ex: Executor, q_rest: np.ndarray, s: LoopSettings) -> list[np.n
     """Where else the pusher can wait when the tag is not seen with it parked at q_rest: its first
     two joints turned by +-s.park_turn [rad] in turn (the arm swung aside or raised; robot-agnostic,
     each park collision-checked by Executor.park)."""
-    idx = ex.arms.arm(ex.pusher).q_idx
+    if s.park_turn <= 0:
+        return []
     out = []
-    for j in idx[:2]:
+    for j in ex.arms.arm(ex.pusher).q_idx[:2]:
         for sign in (1.0, -1.0):
             q = np.array(q_rest, float)
             q[j] += sign * s.park_turn
             out.append(q)
-    return out if s.park_turn > 0 else []
+    return out
 
 
 def run_closed_loop(

@@ -242,11 +242,19 @@ def to_motions(dmg: OnlineDMG, path: Path, Gi: Grasp, Gd: Grasp) -> tuple[list[M
     return motions, Grasp(g1, g2, matrix_to_quat(R))
 
 
+def presses(dmg: OnlineDMG, pp: int, c: np.ndarray, t: np.ndarray, R: np.ndarray) -> bool:
+    """Whether a pusher can press push point pp (at c from the grasp centre) all along the
+    translation t with the gripper at R (GripperModel.pusher_can_push), its pad laid as the
+    executor lays it (pad_normal) and with room there (pad_fits)."""
+    n = pad_normal(dmg.cloud, pp, t)
+    return dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]) and pad_fits(dmg.cloud, pp, n)
+
+
 def unpressable_edge(dmg: OnlineDMG, path: Path, motions: list[Motion], Gi: Grasp) -> tuple[int, int] | None:
     """Beyond the paper: the first edge of the path whose translation in M no pusher can press all
-    along at the angle M holds there (GripperModel.pusher_can_push, as the executor checks it) or
-    where its pad has no room (gripper.pad_fits), or None. fewest_motions only makes pushes that pass; the edge-by-edge M of to_motions may keep one
-    where no common angle of its nodes that Theta lets the gripper turn to reaches it."""
+    along at the angle M holds there (`presses`, as the executor checks it), or None. fewest_motions
+    only makes pushes that pass; the edge-by-edge M of to_motions may keep one where no common angle
+    of its nodes that Theta lets the gripper turn to reaches it, or whose pad has no room."""
     g1, g2, R = Gi.g1.copy(), Gi.g2.copy(), Gi.R.copy()
     pushes = [m for m in motions if m.type == "translation"]
     if not pushes:
@@ -259,8 +267,7 @@ def unpressable_edge(dmg: OnlineDMG, path: Path, motions: list[Motion], Gi: Gras
         new1, new2 = np.asarray(m.finger1, float), np.asarray(m.finger2, float)
         t = (new1 + new2) / 2 - (g1 + g2) / 2
         pp = int(next(index))
-        c, n = np.asarray(m.push_point, float) - (g1 + g2) / 2, pad_normal(dmg.cloud, pp, t)
-        if not dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]) or not pad_fits(dmg.cloud, pp, n):
+        if not presses(dmg, pp, np.asarray(m.push_point, float) - (g1 + g2) / 2, t, R):
             reached = new1 if path.principal == 1 else new2  # the principal finger ends on the edge's node
             k = int(np.argmin([np.linalg.norm(dmg.nodes[b].p - reached) for b in path.nodes[1:]]))
             return path.nodes[k], path.nodes[k + 1]
@@ -307,8 +314,7 @@ def _merged(
     pp = int(dmg.cloud.push_point(g1[None], g2[None], t[None])[0])
     if pp < 0 or not motion_cone_ok(dmg.cloud, dmg.params, np.array([pp]), t[None])[0]:
         return None
-    c, n = dmg.cloud.points[pp] - (g1 + g2) / 2, pad_normal(dmg.cloud, pp, t)
-    if not dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]) or not pad_fits(dmg.cloud, pp, n):
+    if not presses(dmg, pp, dmg.cloud.points[pp] - (g1 + g2) / 2, t, R):
         return None
     return Motion(
         "translation",
