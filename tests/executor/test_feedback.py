@@ -308,13 +308,16 @@ def test_a_replan_whose_pushes_cannot_be_made_is_dropped_for_the_plan_in_hand(se
     assert loop.motions_done == 2, loop.message  # both motions of the plan in hand ran
 
 
-def test_a_correction_that_cannot_be_pushed_is_asked_again_at_the_depth_held_now(setup):
+@pytest.mark.parametrize("fallback", ["keep_depth_m", "keep_line_m"])
+def test_a_correction_that_cannot_be_pushed_is_asked_again_at_the_depth_held_now(setup, fallback):
     """The desired grasp lies 1.5 mm deeper along the approach axis than the grasp held; a planner
     stand-in answers any plan that changes the depth with a push between the holding fingers (as the
     real planner does: a depth change needs a push point beside them), and the real plan otherwise.
-    The loop asks again with the desired grasp at the depth held (LoopSettings.keep_depth_m) and ends
-    within 2.5 mm of the desired grasp; with keep_depth_m 0 it finds no corrective plan and stays
-    about 1 cm off. Catches the fallback missing, or moving the target the wrong way."""
+    The loop asks again with the desired grasp at the depth held (LoopSettings.keep_depth_m), or
+    moved onto the line the last slide ran along through the grasp held (keep_line_m, the other
+    fallback off), and ends within 2.5 mm of the desired grasp; with the setting 0 it finds no
+    corrective plan and stays about 1 cm off. Catches the fallback missing, or moving the target the
+    wrong way."""
     ex, shape, _, q0, _, _ = setup
     dz = 0.0015
     H_T_mesh = H_T_MESH.copy()
@@ -342,7 +345,7 @@ def test_a_correction_that_cannot_be_pushed_is_asked_again_at_the_depth_held_now
         asked = []
         slip = SlipModel(share_min=0.1, share_max=0.1, turn_std=0.0, noise_std_m=0.0, noise_std_rad=0.0)
         sim = PushSim(ex.arms, shape, q0, H_T_mesh, slip=slip)
-        settings = LoopSettings(keep_depth_m=keep)
+        settings = LoopSettings(**{"keep_depth_m": 0.0, "keep_line_m": 0.0, fallback: keep})
         loop = run_closed_loop(
             ex, sim, first.motions, GI, deep, cloud, sim.grasp, depth_unreachable, settings
         )

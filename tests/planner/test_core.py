@@ -189,6 +189,24 @@ def test_a_pure_rotation_needs_no_translation(box):
     assert rr.valid and rr.err_o_percent < 0.1
 
 
+def test_a_desired_grasp_near_the_initial_one_is_reached_by_one_push_without_growing(box):
+    """A correction of a few mm (the closed loop's replans ask for them): the final approach's direct
+    edge is tried from the initial grasp's own nodes, so the plan is one straight slide found before
+    any expansion. Bug it catches: only expanded nodes try the final approach, and the path goes out
+    to a node le away and back (or, where that node's push cannot be pressed, is not found)."""
+    dmg = new_dmg(box)
+    # near the +x edge, where the palm clears the box
+    Gi = Grasp([0.04, -0.015, 0.0], [0.04, 0.015, 0.0], [1, 0, 0, 0])
+    Gd = Grasp([0.035, -0.015, -0.002], [0.035, 0.015, -0.002], [1, 0, 0, 0])
+    res = plan(dmg, Gi, Gd)
+    assert res.success, res.message
+    assert res.stats["iterations"] == 0, res.stats
+    assert [m.type for m in res.motions] == ["translation"]
+    assert np.allclose(res.motions[0].finger1, Gd.g1) and np.allclose(res.motions[0].finger2, Gd.g2)
+    rr = replay(box, dmg.gripper, Gi, Gd, res.motions)
+    assert rr.valid and rr.err_p_cm < 0.01, rr
+
+
 def test_certainty_criterion_avoids_an_uncertain_patch():
     cloud, Gi, Gd = uncertain_patch_box()  # the patch lies across the straight way, on both faces
     dmg = new_dmg(cloud)

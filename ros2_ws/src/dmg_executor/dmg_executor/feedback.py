@@ -67,6 +67,11 @@ class LoopSettings:
     # [m] off: a few mm of depth need pushes beside the holding fingers, and the tag measures depth
     # (its in-plane angle times its lever) least well
     keep_depth_m: float = 0.0025
+    # ... and then with the desired grasp moved square to where an earlier translation slid the grasp,
+    # onto the line through the grasp held now along it, when that leaves it at most this far [m] off: a
+    # slide along a direction a pusher has pressed, where a slanted correction's push line would leave
+    # the object beside the holding fingers (a bar held across its side)
+    keep_line_m: float = 0.003
 
     def __post_init__(self):
         for name in ("replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct"):
@@ -80,8 +85,10 @@ class LoopSettings:
             raise ExecutorError("offset_reach_m and offset_max_m must be 0 or more (0: not learned)")
         if not self.park_turn >= 0:
             raise ExecutorError(f"park_turn must be 0 or more, got {self.park_turn}")
-        if self.keep_depth_m < 0:
-            raise ExecutorError("keep_depth_m must be 0 or more (0: the desired grasp's depth always)")
+        if not (self.keep_depth_m >= 0 and self.keep_line_m >= 0):
+            raise ExecutorError(
+                "keep_depth_m and keep_line_m must be 0 or more (0: the desired grasp always)"
+            )
 
 
 @dataclass(frozen=True)
@@ -150,14 +157,22 @@ def onto_cloud(G: Grasp, cloud: ObjectCloud, reach: float = SNAP_REACH) -> Grasp
     return Grasp(moved[0], moved[1], G.q_wxyz)
 
 
-def targets(G: Grasp, Gd: Grasp, s: LoopSettings) -> list[Grasp]:
-    """The desired grasps a replan from G asks for, in turn: Gd, then (when G's depth along Gd's
-    approach axis differs from Gd's by at most s.keep_depth_m, and at all) Gd at G's depth."""
+def targets(G: Grasp, Gd: Grasp, s: LoopSettings, pushed: list[np.ndarray] = ()) -> list[Grasp]:
+    """The desired grasps a replan from G asks for, in turn: Gd; Gd at G's depth (when G's depth along
+    Gd's approach axis differs from Gd's by at most s.keep_depth_m, and at all); for each direction in
+    `pushed` (where translations have slid the grasp's centre, unit, the latest first), Gd moved square
+    to it onto the line through G along it (when that moves it at most s.keep_line_m, and at all)."""
+    out = [Gd]
     z = Gd.R[:, 2]
     dz = float(((G.g1 + G.g2) / 2 - (Gd.g1 + Gd.g2) / 2) @ z)
-    if abs(dz) < 1e-5 or abs(dz) > s.keep_depth_m:
-        return [Gd]
-    return [Gd, Grasp(Gd.g1 + dz * z, Gd.g2 + dz * z, Gd.q_wxyz)]
+    if 1e-5 <= abs(dz) <= s.keep_depth_m:
+        out.append(Grasp(Gd.g1 + dz * z, Gd.g2 + dz * z, Gd.q_wxyz))
+    c = (Gd.g1 + Gd.g2) / 2 - (G.g1 + G.g2) / 2
+    for u in pushed:
+        side = c - (c @ u) * u  # what a slide along u from G leaves off Gd
+        if 1e-5 <= np.linalg.norm(side) <= s.keep_line_m:
+            out.append(Grasp(Gd.g1 - side, Gd.g2 - side, Gd.q_wxyz))
+    return out
 
 
 def _replanned(
@@ -169,12 +184,13 @@ def _replanned(
     cloud: ObjectCloud,
     offset: ContactOffset | None,
     s: LoopSettings,
+    pushed: list[np.ndarray] = (),
 ) -> tuple[list[Motion], tuple[ExecutionPlan, Motion] | None]:
     """(motions, their pushes planned) of the first of `targets` whose plan from G the arms can carry
     out ([] and None: G is the target). Raises the first target's PlannerError or ExecutorError when
     none can."""
     first: Exception | None = None
-    for target in targets(G, Gd, s):
+    for target in targets(G, Gd, s, pushed):
         try:
             new = list(replan(G, target))
             return new, (_pushes(ex, robot, new, G, cloud, offset, s) if new else None)
@@ -413,6 +429,7 @@ def run_closed_loop(
     outliers = 0
     offset: ContactOffset | None = None  # the last translation's lost travel (LoopSettings.offset_reach_m)
     ready: tuple[ExecutionPlan, Motion] | None = None  # the pushes of a replan, planned when it was checked
+    pushed: list[np.ndarray] = []  # where the last 3 distinct translations slid the grasp (keep_line_m)
     while True:
         if not remaining:
             e_p, e_o = grasp_errors(G, Gd)
@@ -421,7 +438,7 @@ def run_closed_loop(
                 break
             try:
                 snapped = onto_cloud(G, cloud)
-                remaining, ready = _replanned(ex, robot, replan, snapped, Gd, cloud, offset, s)
+                remaining, ready = _replanned(ex, robot, replan, snapped, Gd, cloud, offset, s, pushed)
                 stage = "correction"
             except (PlannerError, ExecutorError) as e:
                 message = f"no corrective plan the arms can carry out from the measured grasp: {e}"
@@ -456,6 +473,10 @@ def run_closed_loop(
             return LoopResult(G, measured, done, replans, corrections, True, stopped, reports, len(remaining))
         m, before, planned = remaining.pop(0), G, grasp_after(G, m0)  # where m0 itself leads
         done += 1
+        slid = (planned.g1 + planned.g2 - before.g1 - before.g2) / 2  # the grasp centre's slide
+        if m0.type == "translation" and np.linalg.norm(slid) > 1e-6:
+            u = slid / np.linalg.norm(slid)
+            pushed = [u, *[v for v in pushed if v @ u < np.cos(np.radians(5))]][:3]  # distinct, latest first
         ex.park(robot, q_rest, planned)  # the pusher out of the camera's view of the tag
         G, measured, rejected = _measure(sense, planned, s)
         for q_other in [] if measured or rejected else _other_parks(ex, q_rest, s):
@@ -478,7 +499,9 @@ def run_closed_loop(
         if remaining and measured and off and replans < s.max_replans:
             try:
                 snapped = onto_cloud(G, cloud)
-                new, ready = _replanned(ex, robot, replan, snapped, Gd, cloud, offset, s)  # can be made
+                new, ready = _replanned(
+                    ex, robot, replan, snapped, Gd, cloud, offset, s, pushed
+                )  # can be made
                 remaining, stage, G = new, "replan", snapped
                 replans += 1
                 continue

@@ -62,6 +62,7 @@ class GraphGeneration:
             near = [x for x in near if self.nodes[x].a @ self.nodes[n].a > LINE_COS]
             if near:
                 self.connect([(n, x) for x in near])
+        self.approach_goal([ni1, ni2], [task])  # a desired grasp near the initial one: its direct edge
         return task
 
     def patch_axis(self, p: np.ndarray, a: np.ndarray) -> np.ndarray | None:
