@@ -72,6 +72,9 @@ class LoopSettings:
     # slide along a direction a pusher has pressed, where a slanted correction's push line would leave
     # the object beside the holding fingers (a bar held across its side)
     keep_line_m: float = 0.003
+    # a replan or correction of at most this many motions is taken at once; a longer one only when no
+    # other target (keep_depth_m, keep_line_m) gives a shorter plan
+    short_plan: int = 2
 
     def __post_init__(self):
         for name in ("replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct"):
@@ -85,6 +88,8 @@ class LoopSettings:
             raise ExecutorError("offset_reach_m and offset_max_m must be 0 or more (0: not learned)")
         if not self.park_turn >= 0:
             raise ExecutorError(f"park_turn must be 0 or more, got {self.park_turn}")
+        if self.short_plan < 0:
+            raise ExecutorError(f"short_plan must be 0 or more, got {self.short_plan}")
         if not (self.keep_depth_m >= 0 and self.keep_line_m >= 0):
             raise ExecutorError(
                 "keep_depth_m and keep_line_m must be 0 or more (0: the desired grasp always)"
@@ -186,17 +191,27 @@ def _replanned(
     s: LoopSettings,
     pushed: list[np.ndarray] = (),
 ) -> tuple[list[Motion], tuple[ExecutionPlan, Motion] | None]:
-    """(motions, their pushes planned) of the first of `targets` whose plan from G the arms can carry
-    out ([] and None: G is the target). Raises the first target's PlannerError or ExecutorError when
-    none can."""
+    """(motions, their pushes planned) of the plan from G to one of `targets` that the arms can carry
+    out: the first with at most s.short_plan motions, else the one with the fewest (the earliest of
+    those); [] and None: G is the target. Each motion adds its own error, and a correction of a few mm
+    whose straight push cannot be pressed can come back as turns and slides that undo each other.
+    Raises the first target's PlannerError or ExecutorError when none can."""
     first: Exception | None = None
+    best: tuple[list[Motion], tuple[ExecutionPlan, Motion] | None] | None = None
     for target in targets(G, Gd, s, pushed):
         try:
             new = list(replan(G, target))
-            return new, (_pushes(ex, robot, new, G, cloud, offset, s) if new else None)
+            made = (new, _pushes(ex, robot, new, G, cloud, offset, s) if new else None)
         except (PlannerError, ExecutorError) as e:
             first = first or e
-    raise first
+            continue
+        if best is None or len(new) < len(best[0]):
+            best = made
+        if len(new) <= s.short_plan:
+            break
+    if best is None:
+        raise first
+    return best
 
 
 def retargeted(motions: list[Motion], planned: Grasp, G: Grasp) -> list[Motion]:
