@@ -359,6 +359,52 @@ def test_a_correction_that_cannot_be_pushed_is_asked_again_at_the_depth_held_now
     assert ends[0.0025] < 0.0025 and ends[0.0] > 0.008, ends
 
 
+def test_a_long_correction_is_taken_only_when_no_other_target_gives_a_shorter_one(setup):
+    """The desired grasp lies 1.5 mm deeper than the grasp held (as above). A planner stand-in answers
+    the desired grasp itself with the real slide at the depth held followed by two turns that undo
+    each other (+5 and -5 degrees: more motions, each adding its error, as a real correction of a few
+    mm can come back), and the depth-held target (keep_depth_m) with the real slide alone. With
+    LoopSettings.short_plan 2 the loop asks for the next target and runs the slide; with short_plan 3
+    it runs the three motions. Catches the first plan taken whatever its length."""
+    ex, shape, _, q0, _, _ = setup
+    dz = 0.0015
+    H_T_mesh = H_T_MESH.copy()
+    H_T_mesh[2, 3] -= dz
+    P, N = shape.sample_surface(8000, rng=0)
+    cloud = ObjectCloud(P @ H_T_mesh[:3, :3].T + H_T_mesh[:3, 3], N @ H_T_mesh[:3, :3].T)
+    dmg = new_dmg(cloud)
+    deep = Grasp([0.02, -0.015, -dz], [0.02, 0.015, -dz], [1, 0, 0, 0])
+    half = Grasp([0.01, -0.015, 0], [0.01, 0.015, 0], [1, 0, 0, 0])
+    first = plan(dmg, GI, half, "shortest")
+    assert first.success, first.message
+    real = replanner(dmg)
+
+    def padded(G, Gd):
+        if abs(((G.g1 + G.g2) / 2 - (Gd.g1 + Gd.g2) / 2)[2]) > 1e-4:  # the desired grasp itself
+            held = Grasp(Gd.g1 + [0, 0, dz], Gd.g2 + [0, 0, dz], Gd.q_wxyz)
+            turn = np.radians(5.0)
+            M = [*real(G, held), Motion("rotation", angle=turn), Motion("rotation", angle=-turn)]
+        else:
+            M = real(G, Gd)
+        answered.append(len(M))
+        return M
+
+    ran = {}
+    for short in (2, 9):
+        answered = []
+        slip = SlipModel(share_min=0.1, share_max=0.1, turn_std=0.0, noise_std_m=0.0, noise_std_rad=0.0)
+        sim = PushSim(ex.arms, shape, q0, H_T_mesh, slip=slip)
+        settings = LoopSettings(keep_line_m=0.0, short_plan=short)
+        loop = run_closed_loop(ex, sim, first.motions, GI, deep, cloud, sim.grasp, padded, settings)
+        assert sim.held, loop.message
+        assert loop.corrections == 1, loop.message
+        ran[short] = sum(r.stage == "correction" for r in loop.reports)
+        if short == 2:  # the padded plan, then the slide (and turn), which ran
+            assert len(answered) == 2 and answered[0] > 2 >= answered[1] == ran[2], (ran, answered)
+        else:  # the padded plan alone, short enough here, ran
+            assert len(answered) == 1 and ran[9] == answered[0] > 2, (ran, answered)
+
+
 def test_a_rotation_left_in_the_plan_in_hand_turns_to_the_planned_orientation(setup):
     """Bug it catches: the plan in hand run from the measured grasp with its rotation's planned angle.
     The box turns 4 degrees about the grasp line after the slide (injected as slip) and no replan can

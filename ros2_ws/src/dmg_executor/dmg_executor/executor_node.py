@@ -21,7 +21,8 @@ desired grasp (feedback.LoopSettings: `replan_tol_m`, `replan_tol_pct`, `goal_to
 planned grasp is looked at again in a new image, `sense_tries` times in all, and not believed if
 none comes closer or agrees with another within `agree_m`; a new plan whose pushes the arms cannot make is asked again with the desired
 grasp at the depth held now, within `keep_depth_m`, then on the line an earlier slide ran along,
-within `keep_line_m`). Each detection is published on `~/tag_pose`
+within `keep_line_m`; a plan of more than `short_plan` motions is taken only when none of these is
+shorter). Each detection is published on `~/tag_pose`
 (PoseStamped in the camera's frame, as apriltag_ros gives the tag pose). Without a tag in view the
 motions count as planned (open loop), and the result says so.
 
@@ -85,7 +86,7 @@ class ExecutorNode(Node):
             "max_replans": LoopSettings.max_replans, "max_corrections": LoopSettings.max_corrections,
             "outlier_m": LoopSettings.outlier_m, "sense_tries": LoopSettings.sense_tries,
             "agree_m": LoopSettings.agree_m, "keep_depth_m": LoopSettings.keep_depth_m,
-            "keep_line_m": LoopSettings.keep_line_m,
+            "keep_line_m": LoopSettings.keep_line_m, "short_plan": LoopSettings.short_plan,
             "park_turn": LoopSettings.park_turn,
             "update_from_views": False, "view_topic": "/perception/completed_cloud", "view_wait_s": 5.0,
         }.items():  # fmt: skip
@@ -260,7 +261,7 @@ class ExecutorNode(Node):
         self.views_sent = 0
         settings = LoopSettings(**{k: self.p(k) for k in (
             "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
-            "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "keep_line_m", "park_turn",
+            "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "keep_line_m", "short_plan", "park_turn",
         )})  # fmt: skip
         loop = run_closed_loop(
             self.core, _RosRobot(self), motions, Gi, Gd, cloud, sense,
