@@ -38,6 +38,7 @@ from dmg_planner.exceptions import PlannerError
 from dmg_planner.geometry import angle_about, err_o_percent, err_p, wrap_pi
 from dmg_planner.grasp import Grasp
 from dmg_planner.motions import Motion
+from dmg_planner.params import DMGParams
 
 
 @dataclass
@@ -67,10 +68,10 @@ class LoopSettings:
     # [m] off: a few mm of depth need pushes beside the holding fingers, and the tag measures depth
     # (its in-plane angle times its lever) least well
     keep_depth_m: float = 0.0025
-    # ... and then with the desired grasp moved square to where an earlier translation slid the grasp,
-    # onto the line through the grasp held now along it, when that leaves it at most this far [m] off: a
-    # slide along a direction a pusher has pressed, where a slanted correction's push line would leave
-    # the object beside the holding fingers (a bar held across its side)
+    # ... and then with the desired grasp moved onto the line through the grasp held now along the held
+    # face's long axis (a handle's), or along where one of the last translations slid it, when that
+    # moves it at most this far [m]: a slanted correction's push line leaves a bar held across its side
+    # beside the holding fingers, while a slide along the bar is pressed at its end
     keep_line_m: float = 0.003
     # a replan or correction of at most this many motions is taken at once; a longer one only when no
     # other target (keep_depth_m, keep_line_m) gives a shorter plan
@@ -162,22 +163,46 @@ def onto_cloud(G: Grasp, cloud: ObjectCloud, reach: float = SNAP_REACH) -> Grasp
     return Grasp(moved[0], moved[1], G.q_wxyz)
 
 
-def targets(G: Grasp, Gd: Grasp, s: LoopSettings, pushed: list[np.ndarray] = ()) -> list[Grasp]:
+def targets(G: Grasp, Gd: Grasp, s: LoopSettings, along: list[np.ndarray] = ()) -> list[Grasp]:
     """The desired grasps a replan from G asks for, in turn: Gd; Gd at G's depth (when G's depth along
     Gd's approach axis differs from Gd's by at most s.keep_depth_m, and at all); for each direction in
-    `pushed` (where translations have slid the grasp's centre, unit, the latest first), Gd moved square
-    to it onto the line through G along it (when that moves it at most s.keep_line_m, and at all)."""
+    `along` (unit), Gd moved square to it onto the line through G along it (when that moves it at
+    most s.keep_line_m, and at all)."""
     out = [Gd]
     z = Gd.R[:, 2]
     dz = float(((G.g1 + G.g2) / 2 - (Gd.g1 + Gd.g2) / 2) @ z)
     if 1e-5 <= abs(dz) <= s.keep_depth_m:
         out.append(Grasp(Gd.g1 + dz * z, Gd.g2 + dz * z, Gd.q_wxyz))
     c = (Gd.g1 + Gd.g2) / 2 - (G.g1 + G.g2) / 2
-    for u in pushed:
+    for u in along:
         side = c - (c @ u) * u  # what a slide along u from G leaves off Gd
         if 1e-5 <= np.linalg.norm(side) <= s.keep_line_m:
             out.append(Grasp(Gd.g1 - side, Gd.g2 - side, Gd.q_wxyz))
     return out
+
+
+def slide_lines(G: Grasp, cloud: ObjectCloud, pushed: list[np.ndarray]) -> list[np.ndarray]:
+    """The directions a correction from G may keep to (targets' `along`): the long axis of the face
+    finger 1 holds, when it is elongated (a handle: a slide along it is pushed at the handle's end,
+    ObjectCloud.face_axis with the planner's patch of 2.5 le and zeta), then `pushed` (where the last
+    translations slid the grasp)."""
+    p = DMGParams()
+    axis = cloud.face_axis(G.g1, G.line, 2.5 * p.le, p.zeta)
+    return ([] if axis is None else [axis]) + list(pushed)
+
+
+def without_small_last_turn(motions: list[Motion], G: Grasp, s: LoopSettings) -> list[Motion]:
+    """motions without a last rotation that turns the grasp by less than s.replan_tol_pct (err_o):
+    a turn the loop would not replan for is one more motion with its own error (a push that turns
+    the object is never that precise), not a correction."""
+    if not motions or motions[-1].type != "rotation":
+        return motions
+    before = G
+    for m in motions[:-1]:
+        before = grasp_after(before, m)
+    if grasp_errors(grasp_after(before, motions[-1]), before)[1] < s.replan_tol_pct:
+        return motions[:-1]
+    return motions
 
 
 def _replanned(
@@ -198,9 +223,9 @@ def _replanned(
     Raises the first target's PlannerError or ExecutorError when none can."""
     first: Exception | None = None
     best: tuple[list[Motion], tuple[ExecutionPlan, Motion] | None] | None = None
-    for target in targets(G, Gd, s, pushed):
+    for target in targets(G, Gd, s, slide_lines(G, cloud, pushed)):
         try:
-            new = list(replan(G, target))
+            new = without_small_last_turn(list(replan(G, target)), G, s)
             made = (new, _pushes(ex, robot, new, G, cloud, offset, s) if new else None)
         except (PlannerError, ExecutorError) as e:
             first = first or e

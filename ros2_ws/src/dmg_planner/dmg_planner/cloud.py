@@ -8,6 +8,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dmg_planner.exceptions import CloudError
+from dmg_planner.geometry import unit
 
 MIN_POINTS = 20
 MAX_GRID_CELLS = 4e7  # occupancy grid for ray casting: 40 MB
@@ -207,6 +208,24 @@ class ObjectCloud:
         t = np.atleast_2d(t)
         d = t / np.linalg.norm(t, axis=1, keepdims=True)
         return self.raycast((np.atleast_2d(p1) + np.atleast_2d(p2)) / 2, d, 0.0, self.diameter, far_from=p1)
+
+    def face_axis(self, p: np.ndarray, a: np.ndarray, radius: float, zeta: float) -> np.ndarray | None:
+        """The long axis (unit, square to a) of the face patch around p whose outward normal is -a,
+        when it is clearly elongated (a handle), else None. The patch: points within radius of p on
+        the same plane (normal within 10 degrees, within zeta of the plane)."""
+        idx = np.sort(self.tree.query_ball_point(p, radius))  # not the tree's order
+        if len(idx) < 10:
+            return None
+        Q, Nq = self.points[idx], self.normals[idx]
+        on = (Nq @ -a > np.cos(np.radians(10))) & (np.abs((Q - p) @ a) < zeta)
+        if on.sum() < 10:
+            return None
+        X = Q[on] - Q[on].mean(axis=0)
+        X = X - np.outer(X @ a, a)
+        w, V = np.linalg.eigh(X.T @ X)
+        if w[2] < 4 * w[1]:  # not elongated
+            return None
+        return unit(V[:, 2] - (V[:, 2] @ a) * a)
 
 
 def load_cloud(path: str | Path) -> ObjectCloud:

@@ -8,13 +8,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from dmg_planner.geometry import unit
 from dmg_planner.graph import (
     LINE_COS,
     GrowStats,
     TaskNodes,
 )
 from dmg_planner.grasp import Grasp
+
+# a stored node this close to a grasp's contact is that grasp's node [m]: the same grasp asked again
+# (a replan), not one a few tenths of a mm away (a closed-loop correction's target, or the grasp it
+# starts from, whose plan would then start or end that far off)
+REUSE_M = 1e-4
 
 
 class GraphGeneration:
@@ -66,38 +70,22 @@ class GraphGeneration:
         return task
 
     def patch_axis(self, p: np.ndarray, a: np.ndarray) -> np.ndarray | None:
-        """The long axis of the face patch around p (normal -a), when it is clearly elongated, else None.
-
-        The patch: cloud points within 2.5 le of p on the same plane (normal within 10 degrees, zeta
-        from the plane). Beyond the paper: Sigma_C's y axis is otherwise arbitrary.
+        """The long axis of the face patch around p (normal -a) within 2.5 le, when it is clearly
+        elongated, else None (ObjectCloud.face_axis). Beyond the paper: Sigma_C's y axis is otherwise
+        arbitrary.
         """
         key = ("patch", p.tobytes(), a.tobytes(), self.params.le, self.params.zeta)
-        return self.memoized(key, lambda: self._patch_axis(p, a))
-
-    def _patch_axis(self, p: np.ndarray, a: np.ndarray) -> np.ndarray | None:
-        idx = np.sort(self.cloud.tree.query_ball_point(p, 2.5 * self.params.le))  # not the tree's order
-        if len(idx) < 10:
-            return None
-        Q, Nq = self.cloud.points[idx], self.cloud.normals[idx]
-        on = (Nq @ -a > np.cos(np.radians(10))) & (np.abs((Q - p) @ a) < self.params.zeta)
-        if on.sum() < 10:
-            return None
-        X = Q[on] - Q[on].mean(axis=0)
-        X = X - np.outer(X @ a, a)
-        w, V = np.linalg.eigh(X.T @ X)
-        if w[2] < 4 * w[1]:  # not elongated: keep the direction to the goal
-            return None
-        return unit(V[:, 2] - (V[:, 2] @ a) * a)
+        return self.memoized(key, lambda: self.cloud.face_axis(p, a, 2.5 * self.params.le, self.params.zeta))
 
     def stored_grasp_nodes(self, G: Grasp) -> tuple[int, int] | None:
-        """Stored opposite nodes at G's contacts (within 1 mm) whose Theta holds G's angle, if any."""
+        """Stored opposite nodes at G's contacts (within REUSE_M) whose Theta holds G's angle, if any."""
         z = G.R[:, 2]
-        for x in self.nodes_near(G.g1, 0.001):
+        for x in self.nodes_near(G.g1, REUSE_M):
             n1 = self.nodes[x]
             if n1.opposite is None or n1.a @ G.line < LINE_COS or not n1.Theta[self.angle_bin(n1, z)]:
                 continue
             n2 = self.nodes[n1.opposite]
-            if np.linalg.norm(n2.p - G.g2) < 0.001 and n2.Theta[self.angle_bin(n2, z)]:
+            if np.linalg.norm(n2.p - G.g2) < REUSE_M and n2.Theta[self.angle_bin(n2, z)]:
                 return x, n2.id
         return None
 
