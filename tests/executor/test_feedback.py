@@ -19,6 +19,7 @@ from dmg_executor.feedback import (
     replanner,
     run_closed_loop,
     view_in_object_frame,
+    without_small_last_turn,
 )
 from dmg_executor.push import O_T_tcp
 from dmg_executor.scenario import push_tasks
@@ -403,6 +404,19 @@ def test_a_long_correction_is_taken_only_when_no_other_target_gives_a_shorter_on
             assert len(answered) == 2 and answered[0] > 2 >= answered[1] == ran[2], (ran, answered)
         else:  # the padded plan alone, short enough here, ran
             assert len(answered) == 1 and ran[9] == answered[0] > 2, (ran, answered)
+
+
+def test_a_last_turn_too_small_to_replan_for_is_not_run():
+    """A replan's last rotation of 0.5 degrees (0.3 %, under replan_tol_pct) is dropped; one of 5
+    degrees, or a small one before a slide, is kept."""
+    G = Grasp([0, -0.015, 0], [0, 0.015, 0], [1, 0, 0, 0])
+    slide = Motion("translation", finger1=[0.01, -0.015, 0], finger2=[0.01, 0.015, 0])
+    small, big = Motion("rotation", angle=np.radians(0.5)), Motion("rotation", angle=np.radians(5.0))
+    s = LoopSettings()
+    assert without_small_last_turn([slide, small], G, s) == [slide]
+    assert without_small_last_turn([small], G, s) == []
+    assert without_small_last_turn([slide, big], G, s) == [slide, big]
+    assert without_small_last_turn([small, slide], G, s) == [small, slide]
 
 
 def test_a_rotation_left_in_the_plan_in_hand_turns_to_the_planned_orientation(setup):

@@ -207,6 +207,31 @@ def test_a_desired_grasp_near_the_initial_one_is_reached_by_one_push_without_gro
     assert rr.valid and rr.err_p_cm < 0.01, rr
 
 
+def test_a_desired_grasp_half_a_mm_from_a_stored_one_is_reached_exactly(box):
+    """A second request on the same graph whose desired grasp lies 0.5 mm from the first one's (a
+    closed-loop correction's target moved onto the line of a slide) ends at its own contacts. Bug it
+    catches: the stored desired node reused for it (they were reused within 1 mm), so the plan ends
+    0.5 mm off, by a push slanted towards the old node."""
+    dmg = new_dmg(box)
+    Gi = Grasp([0.0, -0.015, 0.0], [0.0, 0.015, 0.0], [1, 0, 0, 0])
+    Gd = Grasp([0.03, -0.015, 0.0], [0.03, 0.015, 0.0], [1, 0, 0, 0])
+    assert plan(dmg, Gi, Gd).success
+    near = Grasp(Gd.g1 + [0.0, 0.0, 0.0005], Gd.g2 + [0.0, 0.0, 0.0005], Gd.q_wxyz)
+    res = plan(dmg, Gi, near)
+    assert res.success, res.message
+    assert np.linalg.norm(res.final_grasp.g1 - near.g1) < 1e-6, res.final_grasp.g1
+    assert replay(box, dmg.gripper, Gi, near, res.motions).valid
+
+
+def test_the_long_axis_of_a_handle_face_and_none_on_a_square_face(box):
+    """ObjectCloud.face_axis: along the bar on a bar's side (what the closed loop's corrections keep
+    to, and the planner's expansion direction on a handle), none on the box's broad face."""
+    bar = box_cloud(6000, size=(0.2, 0.03, 0.025))
+    axis = bar.face_axis(np.array([0.0, -0.015, 0.0]), Y, 0.03, 0.002)
+    assert axis is not None and abs(axis[0]) > 0.99, axis
+    assert box.face_axis(np.array([0.0, -0.015, 0.0]), Y, 0.03, 0.002) is None
+
+
 def test_certainty_criterion_avoids_an_uncertain_patch():
     cloud, Gi, Gd = uncertain_patch_box()  # the patch lies across the straight way, on both faces
     dmg = new_dmg(cloud)
