@@ -287,3 +287,37 @@ def test_the_player_feeds_perception_node_and_planner_node(
         rr = replay(truth.cloud, GripperModel.from_config(), Gi, Gd, mine)
         assert rr.valid == replay(truth.cloud, GripperModel.from_config(), Gi, Gd, offline.motions).valid
     assert player.proc.wait(60) == 0, player.output()
+
+
+def test_the_end_the_view_cut_open_is_sealed_where_the_view_says_the_object_ends(truth):
+    """Bug it catches: the filled end's points that the camera saw through dropped and not moved back
+    (CompletionSettings.seal_reach): the carving leaves the completed handle's end open, and slides
+    along the handle find no face to push (on the demo's 40-frame recording half the frames had a
+    few cap points or none). On the bag's 4 frames, rays along the handle from 5 heights across it
+    hit a face turned along the ray (normal within 37 degrees) more often with the seal than without
+    (measured 19 and 10 of 20), and the seal's hits lie within 12 mm of the true end (measured 5.9 to
+    10.1 mm: as far as the view carves; the closed loop learns the rest as a late contact)."""
+    robot = RobotView(skip_links=("table",))
+    completer = ShapeCompleter()
+    starts = np.array([[-0.03, 0.0, z] for z in (-0.006, -0.003, 0.0, 0.003, 0.006)])
+    ray = np.tile([-1.0, 0.0, 0.0], (len(starts), 1))
+    hits = {0.02: [], 0.0: []}
+    for image, js, info in frames(list(read_bag(BAG))):
+        camera = Camera.from_k(info.width, info.height, list(info.k))
+        q = robot.configuration(js.name, js.position)
+        world_T_camera, world_T_gripper, shapes = robot.poses(q)
+        raw, encoding = image_to_depth(image)
+        r = process_frame(
+            raw, encoding, camera, world_T_camera, world_T_gripper, shapes, SelfFilter(camera), Segmenter()
+        )
+        seen = SeenFree(
+            depth_to_meters(raw, encoding), camera, np.linalg.inv(world_T_gripper) @ world_T_camera
+        )
+        for reach, found in hits.items():
+            c = completer.complete(r.Pv, "hammer", pads=robot.finger_pads(q), free=seen, seal_reach=reach)
+            cloud = ObjectCloud(c.Po, c.normals, c.f)
+            k = cloud.raycast(starts, ray, 0.0, cloud.diameter)
+            k = k[k >= 0]
+            found.extend(cloud.points[k[cloud.normals[k, 0] < -0.8]])
+    assert len(hits[0.02]) > len(hits[0.0]), {r: len(h) for r, h in hits.items()}
+    assert truth.distance(np.array(hits[0.02])).max() < 0.012

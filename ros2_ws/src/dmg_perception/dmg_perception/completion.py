@@ -85,6 +85,10 @@ class CompletionSettings:
     finger_margin: float = 0.002  # with the pads: Pv points deeper than this inside a finger are dropped
     mirror_tol: float = 0.005  # with the pads: Pv mirrored about the grasp, where within this of dec(z*)
     close_depth: int = 6  # octree depth of the Poisson surface filling Po's holes, given the view (0: none)
+    # ... and its points the view carved away (a completed end longer than the true one, whose cap the
+    # camera saw through) moved towards Po's centre until they are not free, at most this far [m]: the
+    # opening the carving cut is closed where the view says the object ends (0: left open)
+    seal_reach: float = 0.02
     min_points: int = 10
     seed: int = 0
 
@@ -170,6 +174,27 @@ def holes_filled(Po: np.ndarray, depth: int, gap: float) -> np.ndarray:
     o3d.utility.random.seed(0)
     S = np.asarray(mesh.sample_points_uniformly(len(Po)).points)
     return S[cKDTree(Po).query(S, k=1)[0] > gap]
+
+
+def sealed(P: np.ndarray, free, centre: np.ndarray, reach: float, step: float = 0.001) -> np.ndarray:
+    """The points of P (in space the view saw through, free_space.SeenFree) each moved towards centre in
+    steps of `step` until the view no longer says it is free, those that get there within `reach`:
+    where a surface that bulged past the object's end (a cap the camera saw through) meets what the
+    camera did not see through, i.e. where the view says the object ends."""
+    P = np.asarray(P, float).reshape(-1, 3)
+    d = centre - P
+    dist = np.linalg.norm(d, axis=1, keepdims=True)
+    u = d / np.maximum(dist, 1e-12)
+    out, todo = np.zeros_like(P), np.arange(len(P))
+    done = np.zeros(len(P), bool)
+    for k in range(1, int(np.floor(reach / step + 1e-9)) + 1):
+        if len(todo) == 0:
+            break
+        Q = P[todo] + (k * step) * u[todo]
+        stop = ~free.contains(Q) & (k * step < dist[todo, 0])
+        out[todo[stop]], done[todo[stop]] = Q[stop], True
+        todo = todo[~stop]
+    return out[done]
 
 
 class ShapeCompleter:
@@ -340,9 +365,15 @@ class ShapeCompleter:
         decoded_left = possible(decoded[cKDTree(known).query(decoded, k=1)[0] > s.visible_gap])
         Pr = np.concatenate([mirrored, mls_resample(decoded_left, s.mls_decoded, 0.0)[0]])
         if s.close_depth > 0 and free is not None:  # only where the view can carve what bulges out
-            Pr = np.concatenate(
-                [Pr, possible(holes_filled(np.concatenate([visible, Pr]), s.close_depth, s.visible_gap))]
-            )
+            H = holes_filled(np.concatenate([visible, Pr]), s.close_depth, s.visible_gap)
+            carved = free.contains(H)
+            kept = possible(H[~carved])
+            if s.seal_reach > 0 and carved.any():
+                centre = np.concatenate([visible, Pr]).mean(axis=0)
+                moved = possible(sealed(H[carved], free, centre, s.seal_reach))
+                near = cKDTree(np.concatenate([visible, Pr, kept])).query(moved, k=1)[0] if len(moved) else []
+                kept = np.concatenate([kept, moved[np.asarray(near) > s.visible_gap]])
+            Pr = np.concatenate([Pr, kept])
         Po = np.concatenate([visible, Pr])
         f = np.r_[np.full(len(visible), F_VISIBLE), np.full(len(Pr), F_RECONSTRUCTED)]
         return Completion(
