@@ -129,6 +129,7 @@ class PerceptionNode(Node):
             "mls_upsample": d.mls_upsample,
             "mirror_tol": d.mirror_tol,
             "close_depth": d.close_depth,
+            "seal_reach": d.seal_reach,
             "weights": "",
             "margin": SelfFilter.margin,
             "gripper_margin": SelfFilter.gripper_margin,
@@ -385,6 +386,7 @@ class PerceptionNode(Node):
                 mls_upsample=self.param("mls_upsample"),
                 mirror_tol=self.param("mirror_tol"),
                 close_depth=self.param("close_depth"),
+                seal_reach=self.param("seal_reach"),
             )
 
     def destroy_node(self) -> None:
