@@ -19,7 +19,10 @@ corrected from there (issue 13).
   `max_corrections` times). Without a tag in view a motion counts as planned (open loop) and says so.
   A measured translation shows how much travel the pusher lost before it met the object (the cloud's
   surface off the true one there: `ContactOffset`); the next translation pushed there runs that much
-  longer.
+  longer. A replan or correction that cannot be planned or pushed is asked again with nearer
+  targets the pushes can serve (`targets`: the desired grasp at the depth held, or on the line of a
+  slide along the held face or an earlier push), and a plan of more than `short_plan` motions is
+  taken only when no target gives a shorter one (`_replanned`).
 """
 
 from __future__ import annotations
