@@ -401,9 +401,16 @@ def test_a_long_correction_is_taken_only_when_no_other_target_gives_a_shorter_on
         assert loop.corrections == 1, loop.message
         ran[short] = sum(r.stage == "correction" for r in loop.reports)
         if short == 2:  # the padded plan, then the slide (and turn), which ran
-            assert len(answered) == 2 and answered[0] > 2 >= answered[1] == ran[2], (ran, answered)
+            # (its last turn, if any, can be too small to run)
+            assert len(answered) == 2 and answered[0] > 2 >= answered[1] >= ran[2] >= 1, (ran, answered)
         else:  # the padded plan alone, short enough here, ran
             assert len(answered) == 1 and ran[9] == answered[0] > 2, (ran, answered)
+    # the padded plan the only one (no depth fallback): a correction that long is not taken at all
+    answered = []
+    sim = PushSim(ex.arms, shape, q0, H_T_mesh, slip=slip)
+    settings = LoopSettings(keep_line_m=0.0, keep_depth_m=0.0, short_plan=2)
+    loop = run_closed_loop(ex, sim, first.motions, GI, deep, cloud, sim.grasp, padded, settings)
+    assert loop.corrections == 0 and "more than 2" in loop.message, loop.message
 
 
 def test_a_last_turn_too_small_to_replan_for_is_not_run():

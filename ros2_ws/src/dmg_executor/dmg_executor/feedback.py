@@ -22,7 +22,7 @@ corrected from there (issue 13).
   longer. A replan or correction that cannot be planned or pushed is asked again with nearer
   targets the pushes can serve (`targets`: the desired grasp at the depth held, or on the line of a
   slide along the held face or an earlier push), and a plan of more than `short_plan` motions is
-  taken only when no target gives a shorter one (`_replanned`).
+  taken only when no target gives a shorter one (`_replanned`); a longer correction is not taken.
 """
 
 from __future__ import annotations
@@ -76,8 +76,8 @@ class LoopSettings:
     # moves it at most this far [m]: a slanted correction's push line leaves a bar held across its side
     # beside the holding fingers, while a slide along the bar is pressed at its end
     keep_line_m: float = 0.003
-    # a replan or correction of at most this many motions is taken at once; a longer one only when no
-    # other target (keep_depth_m, keep_line_m) gives a shorter plan
+    # a replan or correction of at most this many motions is taken at once; a longer replan only when no
+    # other target (keep_depth_m, keep_line_m) gives a shorter plan, a longer correction never
     short_plan: int = 2
 
     def __post_init__(self):
@@ -218,12 +218,14 @@ def _replanned(
     offset: ContactOffset | None,
     s: LoopSettings,
     pushed: list[np.ndarray] = (),
+    at_most: int | None = None,
 ) -> tuple[list[Motion], tuple[ExecutionPlan, Motion] | None]:
     """(motions, their pushes planned) of the plan from G to one of `targets` that the arms can carry
     out: the first with at most s.short_plan motions, else the one with the fewest (the earliest of
     those); [] and None: G is the target. Each motion adds its own error, and a correction of a few mm
     whose straight push cannot be pressed can come back as turns and slides that undo each other.
-    Raises the first target's PlannerError or ExecutorError when none can."""
+    Raises the first target's PlannerError or ExecutorError when none can, ExecutorError when the
+    plan has more than `at_most` motions."""
     first: Exception | None = None
     best: tuple[list[Motion], tuple[ExecutionPlan, Motion] | None] | None = None
     for target in targets(G, Gd, s, slide_lines(G, cloud, pushed)):
@@ -239,6 +241,10 @@ def _replanned(
             break
     if best is None:
         raise first
+    if at_most is not None and len(best[0]) > at_most:
+        raise ExecutorError(
+            f"the shortest plan has {len(best[0])} motions, more than {at_most} (LoopSettings.short_plan)"
+        )
     return best
 
 
@@ -481,7 +487,9 @@ def run_closed_loop(
                 break
             try:
                 snapped = onto_cloud(G, cloud)
-                remaining, ready = _replanned(ex, robot, replan, snapped, Gd, cloud, offset, s, pushed)
+                remaining, ready = _replanned(
+                    ex, robot, replan, snapped, Gd, cloud, offset, s, pushed, at_most=s.short_plan
+                )  # a correction's detour risks more than the few mm it would fix
                 stage = "correction"
             except (PlannerError, ExecutorError) as e:
                 message = f"no corrective plan the arms can carry out from the measured grasp: {e}"
