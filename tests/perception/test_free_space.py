@@ -7,12 +7,15 @@ import numpy as np
 import pytest
 
 import yumi_description as yd
+from dmg_executor.sim import HeldObjectSim
 from dmg_perception.camera import Camera, depth_to_points
-from dmg_perception.completion import ShapeCompleter, holes_filled, mirror_about_grasp
+from dmg_perception.completion import ShapeCompleter, extended, holes_filled, mirror_about_grasp
 from dmg_perception.contacts import finger_pads
 from dmg_perception.free_space import SeenFree
+from dmg_perception.pipeline import RobotView
 from dmg_perception.segmentation import Segmenter
 from dmg_perception.self_filter import SelfFilter
+from dmg_perception.shapes import held_pose, ycb_shape
 from dmg_planner.cloud import ObjectCloud
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
@@ -140,3 +143,53 @@ def test_visible_points_inside_a_finger_are_dropped(held):  # noqa: F811
     c = ShapeCompleter().complete(np.r_[Pv, behind], "hammer", pads=pads, mls_k=0, close_depth=0)
     assert c.n_measured == len(Pv) + 2
     assert np.allclose(c.Po[: len(Pv)], Pv) and np.allclose(c.Po[len(Pv) : c.n_measured], behind[1::2])
+
+
+def test_only_an_end_the_camera_did_not_see_is_drawn_on_and_only_while_hidden():
+    """Bug it catches: an end the camera saw extended too, or the extension not stopping where the
+    view stops hiding it. A rod along x, 1 m from the camera, behind a plate at 0.5 m (the gripper's
+    shadow, say) that hides the rod and, beyond the plate's edge, the wall 2 m away; the camera saw
+    the rod's +x end only. With the plate over everything the -x end goes on by the reach (2 cm) and
+    the +x end does not move; with the plate's edge over x = -0.06 the -x end stops there (1 cm on)."""
+    camera = Camera(width=400, height=400, fx=2000.0, fy=2000.0, cx=200.0, cy=200.0)  # 0.5 mm a pixel at 1 m
+    x = np.linspace(-0.05, 0.05, 201)
+    rod = np.concatenate([np.c_[x, np.full_like(x, y), np.ones_like(x)] for y in (-0.003, 0.0, 0.003)])
+    seen_part = rod[rod[:, 0] > 0.045]
+    for edge, reach, end in ((-1.0, 0.02, -0.07), (-0.06, 0.05, -0.06)):
+        depth = np.full((400, 400), 0.5)  # the plate
+        depth[:, : max(0, int(2000.0 * edge + 200.0))] = 2.0  # the wall, where the plate ends
+        E = extended(rod, seen_part, SeenFree(depth, camera, np.eye(4)), reach)
+        assert len(E) and E[:, 0].max() <= 0.05 + 1e-9, "the seen +x end was drawn on"
+        assert abs(E[:, 0].min() - end) <= 0.002, (edge, E[:, 0].min())
+
+
+def test_an_end_in_the_grippers_shadow_is_drawn_on_to_where_the_view_says_the_object_ends():
+    """Bug it catches: the completed object's end left where the prior put it when the camera could not
+    see past the holding gripper (CompletionSettings.extend_reach ignored, SeenFree.hidden turned, or
+    an end the camera saw extended too). The spoon held 5 cm from its handle's end: the gripper hides
+    that part of the handle, the prior makes it about 5 cm short, and the demo's slide along the
+    handle has no object there (bench_bag_plans on spoon_40: 0 of 40 frames planned). Drawn on, the
+    three rays along the handle beyond the fingers hit a face turned against them (normal within 60
+    degrees) within 12 mm of the true end (measured 4 to 7 mm; 1 to 8 mm on two other noise seeds:
+    where the view sees past the handle), none without, and the bowl's end, which the camera saw,
+    stays put."""
+    sim = HeldObjectSim(ycb_shape("spoon"), held_pose(-0.05))  # the handle's end at x = -0.055
+    depth = sim.depth(np.random.default_rng(5))
+    shapes = yd.link_shapes(sim.model, sim.collision_model, sim.q, skip_links=yd.CAMERA_LINKS)
+    f = SelfFilter(sim.camera).apply(depth, shapes, np.linalg.inv(sim.world_T_camera))
+    P, _ = depth_to_points(f.depth, sim.camera)
+    Pv = Segmenter().segment(P, sim.world_T_camera, sim.world_T_tcp).Pv
+    pads = RobotView().finger_pads(sim.q)
+    seen = SeenFree(depth, sim.camera, np.linalg.inv(sim.world_T_tcp) @ sim.world_T_camera)
+    starts = np.array([[-0.02, y, 0.0] for y in (-0.004, 0.0, 0.004)])
+    ray = np.tile([-1.0, 0.0, 0.0], (len(starts), 1))
+    Po, hits = {}, {}
+    for reach in (0.06, 0.0):
+        c = ShapeCompleter().complete(Pv, "spoon", pads=pads, free=seen, extend_reach=reach)
+        cloud = ObjectCloud(c.Po, c.normals, c.f)
+        k = cloud.raycast(starts, ray, 0.0, cloud.diameter)
+        k = k[k >= 0]
+        Po[reach], hits[reach] = c.Po, cloud.points[k[cloud.normals[k, 0] < -0.5]]
+    assert len(hits[0.0]) == 0 and len(hits[0.06]) == 3, {r: len(h) for r, h in hits.items()}
+    assert np.abs(hits[0.06][:, 0] + 0.055).max() < 0.012, hits[0.06]
+    assert abs(Po[0.06][:, 0].max() - Po[0.0][:, 0].max()) < 0.002

@@ -18,7 +18,9 @@ log p(z), and Po gets C as measured points and loses the decoded points inside a
 pads, the visible side mirrored about the grasp (the plane midway between the fingertips) joins Pr
 where the prior agrees (mirror_tol). Po's holes (the decoder's open handle end, the gaps between its
 patches) are filled from a watertight Poisson surface through it (close_depth). Given the depth view
-(free_space.SeenFree), no completed point stays where the camera saw through.
+(free_space.SeenFree), no completed point stays where the camera saw through; filled points it carved
+are moved back to where the view says the object ends (seal_reach), and an end of an elongated Po in
+the holding gripper's shadow is drawn on along its axis while the view hides it (extend_reach).
 """
 
 from __future__ import annotations
@@ -89,6 +91,11 @@ class CompletionSettings:
     # camera saw through) moved towards Po's centre until they are not free, at most this far [m]: the
     # opening the carving cut is closed where the view says the object ends (0: left open)
     seal_reach: float = 0.02
+    # an elongated Po (long axis at least 2.5 times its next) whose end along that axis lies in space
+    # the camera did not see (behind the holding gripper) is drawn on along the axis, its end slice
+    # moved out in 1 mm steps while the view does not say the space is free, at most this far [m]:
+    # the view bounds the end where the prior made it short (0: as completed)
+    extend_reach: float = 0.06
     min_points: int = 10
     seed: int = 0
 
@@ -195,6 +202,38 @@ def sealed(P: np.ndarray, free, centre: np.ndarray, reach: float, step: float = 
         out[todo[stop]], done[todo[stop]] = Q[stop], True
         todo = todo[~stop]
     return out[done]
+
+
+def extended(
+    P: np.ndarray, seen: np.ndarray, free, reach: float, step: float = 0.001, slice_w: float = 0.005
+) -> np.ndarray:
+    """Points continuing an elongated P (long axis at least 2.5 times the next) beyond each end along its
+    long axis, where the camera saw none of it (no point of `seen`, the measured Pv, within slice_w of
+    the end): the end slice (the points within slice_w of the end) moved out in steps of `step` while
+    three quarters of it lie behind what the camera saw (free_space.SeenFree.hidden: in the holding gripper's
+    shadow), at most `reach`. An end the camera saw, saw past or has no reading beyond stays where it
+    is; one in the gripper's shadow goes on to where the view says the object ends."""
+    P = np.asarray(P, float).reshape(-1, 3)
+    c, axes = pca_axes(P)
+    u = (P - c) @ axes.T
+    span = np.ptp(u, axis=0)
+    if reach <= 0 or len(P) < 10 or span[0] < 2.5 * span[1]:
+        return np.zeros((0, 3))
+    out = []
+    for sign in (1.0, -1.0):
+        a = sign * axes[0]
+        along = (P - c) @ a
+        if np.count_nonzero((seen - c) @ a > along.max() - slice_w) >= 3:
+            continue
+        S = P[along > along.max() - slice_w]
+        reached = 0.0
+        for k in range(1, int(np.floor(reach / step + 1e-9)) + 1):
+            if free.hidden(S + (k * step) * a).mean() < 0.75:
+                break
+            reached = k * step
+        # copies of the slice a slice apart (they tile the new part), the last one at the end reached
+        out += [S + d * a for d in np.r_[np.arange(slice_w, reached, slice_w), reached] if d > 0]
+    return np.concatenate(out) if out else np.zeros((0, 3))
 
 
 class ShapeCompleter:
@@ -364,6 +403,10 @@ class ShapeCompleter:
         known = np.concatenate([visible, mirrored])
         decoded_left = possible(decoded[cKDTree(known).query(decoded, k=1)[0] > s.visible_gap])
         Pr = np.concatenate([mirrored, mls_resample(decoded_left, s.mls_decoded, 0.0)[0]])
+        if s.extend_reach > 0 and free is not None:
+            Pr = np.concatenate(
+                [Pr, possible(extended(np.concatenate([visible, Pr]), Pv, free, s.extend_reach))]
+            )
         if s.close_depth > 0 and free is not None:  # only where the view can carve what bulges out
             H = holes_filled(np.concatenate([visible, Pr]), s.close_depth, s.visible_gap)
             carved = free.contains(H)

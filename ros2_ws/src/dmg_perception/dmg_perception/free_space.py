@@ -40,18 +40,30 @@ class SeenFree:
         d = np.where(np.isfinite(d) & (d > 0), d, np.inf)
         return minimum_filter(d, size=self.neighbourhood, mode="constant", cval=np.inf)
 
-    def contains(self, P: np.ndarray) -> np.ndarray:
-        """True for the points of P (N, 3, object frame) on a ray the camera saw through beyond them."""
+    def _readings(self, P: np.ndarray):
+        """For the points of P (N, 3, object frame) that project into the image: their rows, their
+        pixels' readings and their own depths."""
         P = np.asarray(P, float).reshape(-1, 3)
         camera_T_object = np.linalg.inv(self.object_T_camera)
         C = P @ camera_T_object[:3, :3].T + camera_T_object[:3, 3]
-        free = np.zeros(len(P), bool)
         front = C[:, 2] > 1e-6
         uv = np.round(self.camera.project(C[front])).astype(int)
         H, W = self.depth.shape
         inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
         rows = np.flatnonzero(front)[inside]
-        d = self.nearest_reading[uv[inside, 1], uv[inside, 0]]
-        z = C[rows, 2]
+        return rows, self.nearest_reading[uv[inside, 1], uv[inside, 0]], C[rows, 2]
+
+    def contains(self, P: np.ndarray) -> np.ndarray:
+        """True for the points of P (N, 3, object frame) on a ray the camera saw through beyond them."""
+        rows, d, z = self._readings(P)
+        free = np.zeros(len(np.asarray(P).reshape(-1, 3)), bool)
         free[rows] = np.isfinite(d) & (d > z + self.sigmas * self.camera.sigma(z))
         return free
+
+    def hidden(self, P: np.ndarray) -> np.ndarray:
+        """True for the points of P (N, 3, object frame) behind a surface the camera saw (its pixel reads
+        nearer than the point): neither seen nor seen through, e.g. in the holding gripper's shadow."""
+        rows, d, z = self._readings(P)
+        out = np.zeros(len(np.asarray(P).reshape(-1, 3)), bool)
+        out[rows] = np.isfinite(d) & (d < z - self.sigmas * self.camera.sigma(z))
+        return out

@@ -130,6 +130,7 @@ class PerceptionNode(Node):
             "mirror_tol": d.mirror_tol,
             "close_depth": d.close_depth,
             "seal_reach": d.seal_reach,
+            "extend_reach": d.extend_reach,
             "weights": "",
             "margin": SelfFilter.margin,
             "gripper_margin": SelfFilter.gripper_margin,
@@ -387,6 +388,7 @@ class PerceptionNode(Node):
                 mirror_tol=self.param("mirror_tol"),
                 close_depth=self.param("close_depth"),
                 seal_reach=self.param("seal_reach"),
+                extend_reach=self.param("extend_reach"),
             )
 
     def destroy_node(self) -> None:
