@@ -193,3 +193,25 @@ def test_an_end_in_the_grippers_shadow_is_drawn_on_to_where_the_view_says_the_ob
     assert len(hits[0.0]) == 0 and len(hits[0.06]) == 3, {r: len(h) for r, h in hits.items()}
     assert np.abs(hits[0.06][:, 0] + 0.055).max() < 0.012, hits[0.06]
     assert abs(Po[0.06][:, 0].max() - Po[0.0][:, 0].max()) < 0.002
+
+
+@pytest.mark.parametrize("seed", [2, 5])
+def test_where_the_mirror_is_the_decoded_points_near_it_give_way(seed):
+    """Bug it catches: decoded points kept beside the mirrored visible side (only those within
+    visible_gap of it dropped). The gelatin box held across its 30 mm side (box_40's grasp): at the
+    demo's desired grasp, 3 cm along the box, the decoded hidden face drifts up to 4 mm outside the
+    true one, into finger 2's pad, and the planner refuses the turned grasp there (10 of 40 frames of
+    box_40). With the mirrored side winning, the completed hidden face in that band lies within 2.5
+    mm of the true face (99th percentile; measured 1.55 and 0.88 mm on these noise seeds, 3.59 and
+    4.01 mm before)."""
+    sim = HeldObjectSim(ycb_shape("gelatin_box"), held_pose(0.0, 90.0, 0.02))  # faces at y = +-15 mm
+    depth = sim.depth(np.random.default_rng(seed))
+    shapes = yd.link_shapes(sim.model, sim.collision_model, sim.q, skip_links=yd.CAMERA_LINKS)
+    f = SelfFilter(sim.camera).apply(depth, shapes, np.linalg.inv(sim.world_T_camera))
+    P, _ = depth_to_points(f.depth, sim.camera)
+    Pv = Segmenter().segment(P, sim.world_T_camera, sim.world_T_tcp).Pv
+    seen = SeenFree(depth, sim.camera, np.linalg.inv(sim.world_T_tcp) @ sim.world_T_camera)
+    Po = ShapeCompleter().complete(Pv, "box", pads=RobotView().finger_pads(sim.q), free=seen).Po
+    band = (Po[:, 1] > 0.008) & (Po[:, 0] < -0.02) & (Po[:, 0] > -0.04) & (np.abs(Po[:, 2]) < 0.008)
+    assert band.sum() > 50
+    assert np.percentile(Po[band, 1] - 0.015, 99) < 0.0025

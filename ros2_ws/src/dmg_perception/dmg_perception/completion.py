@@ -85,7 +85,9 @@ class CompletionSettings:
     contact_weight: float = 1.0  # weight of the finger pads' contact patch C in (2) and (1) (0: unused)
     contact_radius: float = 0.004  # radius of C around each fingertip [m] (0: no patch, in (1) nor in Po)
     finger_margin: float = 0.002  # with the pads: Pv points deeper than this inside a finger are dropped
-    mirror_tol: float = 0.005  # with the pads: Pv mirrored about the grasp, where within this of dec(z*)
+    # with the pads: Pv mirrored about the grasp, where within this of dec(z*), and the decoded points
+    # within this of the mirrored side give way to it
+    mirror_tol: float = 0.005
     close_depth: int = 6  # octree depth of the Poisson surface filling Po's holes, given the view (0: none)
     # ... and its points the view carved away (a completed end longer than the true one, whose cap the
     # camera saw through) moved towards Po's centre until they are not free, at most this far [m]: the
@@ -400,8 +402,10 @@ class ShapeCompleter:
             ok = cKDTree(decoded).query(mirrored, k=1)[0] <= s.mirror_tol
             ok &= cKDTree(visible).query(mirrored, k=1)[0] > s.visible_gap
             mirrored = possible(mirrored[ok])
-        known = np.concatenate([visible, mirrored])
-        decoded_left = possible(decoded[cKDTree(known).query(decoded, k=1)[0] > s.visible_gap])
+        left = cKDTree(visible).query(decoded, k=1)[0] > s.visible_gap
+        if len(mirrored):  # where the mirror is, it is the hidden side: the decoded points near it give way
+            left &= cKDTree(mirrored).query(decoded, k=1)[0] > s.mirror_tol
+        decoded_left = possible(decoded[left])
         Pr = np.concatenate([mirrored, mls_resample(decoded_left, s.mls_decoded, 0.0)[0]])
         if s.extend_reach > 0 and free is not None:
             Pr = np.concatenate(
