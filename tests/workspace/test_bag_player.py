@@ -73,3 +73,20 @@ def test_loop_plays_the_bag_again_until_interrupted(bag, launch_node, ros_client
     assert player.proc.poll() is None  # still playing
     assert [content(m) for _, m in got[:7]] == [content(message(i % 3)) for i in range(7)]
     assert player.stop() == 0
+
+
+def test_an_interrupt_under_a_publish_ends_playing_with_exit_code_0(bag, monkeypatch):
+    """Bug it catches: Ctrl-C answered with a traceback and exit code 1. rclpy's signal handler shuts
+    the context down before Python raises KeyboardInterrupt, and a publish in between fails with
+    "publisher's context is invalid" (a --loop player stopped so under a loaded CI machine). Here the
+    context is shut down just before a publish, as the handler does."""
+    import rclpy
+
+    from dmg_executor import bag_player
+
+    def interrupted_play(self, progress=True):
+        rclpy.shutdown()
+        next(iter(self.pubs.values())).publish(message(0))
+
+    monkeypatch.setattr(bag_player.BagPlayer, "play", interrupted_play)
+    assert bag_player.main([str(bag), "--quiet", "--loop"]) == 0

@@ -112,6 +112,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C: rclpy's signal handler shuts the context down before Python raises KeyboardInterrupt,
+        # so a publish in between fails with "publisher's context is invalid"; that is the interrupt too
+        return 0
     finally:
         if player is not None:
             player.destroy_node()
