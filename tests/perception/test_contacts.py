@@ -18,15 +18,20 @@ from dmg_planner.cloud import ObjectCloud
 GRASP_X = 0.05  # the demo's scene: the YCB hammer held by its handle, 5 cm from its origin
 
 
+def held_view(sim: HeldObjectSim, seed: int):
+    """One noisy depth frame of sim (seeded) and its Pv: self-filtered and segmented as perception_node does."""
+    depth = sim.depth(np.random.default_rng(seed))
+    shapes = yd.link_shapes(sim.model, sim.collision_model, sim.q, skip_links=yd.CAMERA_LINKS)
+    f = SelfFilter(sim.camera).apply(depth, shapes, np.linalg.inv(sim.world_T_camera))
+    P, _ = depth_to_points(f.depth, sim.camera)
+    return depth, Segmenter().segment(P, sim.world_T_camera, sim.world_T_tcp).Pv
+
+
 @pytest.fixture(scope="module")
 def held():
     """One noisy frame of the simulated YuMi holding the hammer: Pv, the finger pads, the true surface."""
     sim = HeldObjectSim(ycb_shape("hammer"), pose((GRASP_X, 0.0, 0.0)))
-    depth = sim.depth(np.random.default_rng(3))
-    shapes = yd.link_shapes(sim.model, sim.collision_model, sim.q, skip_links=yd.CAMERA_LINKS)
-    f = SelfFilter(sim.camera).apply(depth, shapes, np.linalg.inv(sim.world_T_camera))
-    P, _ = depth_to_points(f.depth, sim.camera)
-    Pv = Segmenter().segment(P, sim.world_T_camera, sim.world_T_tcp).Pv
+    _, Pv = held_view(sim, 3)
     pads = RobotView().finger_pads(sim.q)
     T = sim.tcp_T_object
     S, N = sim.shape.sample_surface(20000, rng=0)

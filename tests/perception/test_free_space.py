@@ -6,22 +6,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import yumi_description as yd
 from dmg_executor.sim import HeldObjectSim
-from dmg_perception.camera import Camera, depth_to_points
+from dmg_perception.camera import Camera
 from dmg_perception.completion import ShapeCompleter, extended, holes_filled, mirror_about_grasp
 from dmg_perception.contacts import finger_pads
 from dmg_perception.free_space import SeenFree
 from dmg_perception.pipeline import RobotView
-from dmg_perception.segmentation import Segmenter
-from dmg_perception.self_filter import SelfFilter
 from dmg_perception.shapes import held_pose, ycb_shape
 from dmg_planner.cloud import ObjectCloud
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
 from demo import demo_task  # noqa: E402  (the demo's task, defined once)
 
-from .test_contacts import held  # noqa: E402, F401  (the rendered held hammer, one fixture)
+from .test_contacts import held, held_view  # noqa: E402, F401  (the rendered held hammer, one fixture)
 
 
 @pytest.fixture(scope="module")
@@ -99,16 +96,10 @@ def test_filled_holes_give_the_demos_slide_a_push_point_near_the_true_end(held):
     (measured 6.7 to 9.7 mm; without the view's free space up to 18.5 mm)."""
     _, pads, truth, sim = held
     Gi, Gd = demo_task()
-    completer, seg = ShapeCompleter(), Segmenter()
-    shapes = yd.link_shapes(sim.model, sim.collision_model, sim.q, skip_links=yd.CAMERA_LINKS)
-    self_filter, object_T_camera = SelfFilter(sim.camera), np.linalg.inv(sim.world_T_tcp) @ sim.world_T_camera
+    completer, object_T_camera = ShapeCompleter(), np.linalg.inv(sim.world_T_tcp) @ sim.world_T_camera
     found = {6: [], 0: []}
     for seed in range(10, 16):
-        depth = sim.depth(np.random.default_rng(seed))
-        P, _ = depth_to_points(
-            self_filter.apply(depth, shapes, np.linalg.inv(sim.world_T_camera)).depth, sim.camera
-        )
-        Pv = seg.segment(P, sim.world_T_camera, sim.world_T_tcp).Pv
+        depth, Pv = held_view(sim, seed)
         seen = SeenFree(depth, sim.camera, object_T_camera)
         for close_depth, points in found.items():
             c = completer.complete(Pv, "hammer", pads=pads, free=seen, close_depth=close_depth)
@@ -174,11 +165,7 @@ def test_an_end_in_the_grippers_shadow_is_drawn_on_to_where_the_view_says_the_ob
     where the view sees past the handle), none without, and the bowl's end, which the camera saw,
     stays put."""
     sim = HeldObjectSim(ycb_shape("spoon"), held_pose(-0.05))  # the handle's end at x = -0.055
-    depth = sim.depth(np.random.default_rng(5))
-    shapes = yd.link_shapes(sim.model, sim.collision_model, sim.q, skip_links=yd.CAMERA_LINKS)
-    f = SelfFilter(sim.camera).apply(depth, shapes, np.linalg.inv(sim.world_T_camera))
-    P, _ = depth_to_points(f.depth, sim.camera)
-    Pv = Segmenter().segment(P, sim.world_T_camera, sim.world_T_tcp).Pv
+    depth, Pv = held_view(sim, 5)
     pads = RobotView().finger_pads(sim.q)
     seen = SeenFree(depth, sim.camera, np.linalg.inv(sim.world_T_tcp) @ sim.world_T_camera)
     starts = np.array([[-0.02, y, 0.0] for y in (-0.004, 0.0, 0.004)])
@@ -205,11 +192,7 @@ def test_where_the_mirror_is_the_decoded_points_near_it_give_way(seed):
     mm of the true face (99th percentile; measured 1.55 and 0.88 mm on these noise seeds, 3.59 and
     4.01 mm before)."""
     sim = HeldObjectSim(ycb_shape("gelatin_box"), held_pose(0.0, 90.0, 0.02))  # faces at y = +-15 mm
-    depth = sim.depth(np.random.default_rng(seed))
-    shapes = yd.link_shapes(sim.model, sim.collision_model, sim.q, skip_links=yd.CAMERA_LINKS)
-    f = SelfFilter(sim.camera).apply(depth, shapes, np.linalg.inv(sim.world_T_camera))
-    P, _ = depth_to_points(f.depth, sim.camera)
-    Pv = Segmenter().segment(P, sim.world_T_camera, sim.world_T_tcp).Pv
+    depth, Pv = held_view(sim, seed)
     seen = SeenFree(depth, sim.camera, np.linalg.inv(sim.world_T_tcp) @ sim.world_T_camera)
     Po = ShapeCompleter().complete(Pv, "box", pads=RobotView().finger_pads(sim.q), free=seen).Po
     band = (Po[:, 1] > 0.008) & (Po[:, 0] < -0.02) & (Po[:, 0] > -0.04) & (np.abs(Po[:, 2]) < 0.008)

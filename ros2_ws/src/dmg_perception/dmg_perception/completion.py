@@ -95,8 +95,9 @@ class CompletionSettings:
     seal_reach: float = 0.02
     # an elongated Po (long axis at least 2.5 times its next) whose end along that axis lies in space
     # the camera did not see (behind the holding gripper) is drawn on along the axis, its end slice
-    # moved out in 1 mm steps while the view does not say the space is free, at most this far [m]:
-    # the view bounds the end where the prior made it short (0: as completed)
+    # moved out in 1 mm steps while three quarters of it lie behind what the camera saw
+    # (SeenFree.hidden), at most this far [m]: the view bounds the end where the prior made it short
+    # (0: as completed)
     extend_reach: float = 0.06
     min_points: int = 10
     seed: int = 0
@@ -223,8 +224,7 @@ def extended(
         return np.zeros((0, 3))
     out = []
     for sign in (1.0, -1.0):
-        a = sign * axes[0]
-        along = (P - c) @ a
+        a, along = sign * axes[0], sign * u[:, 0]
         if np.count_nonzero((seen - c) @ a > along.max() - slice_w) >= 3:
             continue
         S = P[along > along.max() - slice_w]
