@@ -123,7 +123,7 @@ def main() -> None:
                 start(["sim_node", "--ros-args", "-p", "object:=gelatin_box", "-p", "object_rpy:=[1.5707963,0.0,0.0]",
                        "-p", "object_xyz:=[0.0,0.0,0.0]", "-p", "exact:=true", "-p", "depth_rate:=0.0",
                        "-p", "rgb_rate:=0.0"], log),
-                start(["executor_node"], log),
+                start(["executor_node", "--ros-args", "-p", "use_sim_time:=true"], log),
             ]  # fmt: skip
             client = ActionClient(node, ExecutePlan, "/dmg_executor/execute")
             try:

@@ -52,6 +52,7 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 import rclpy  # noqa: E402  (after the domain is chosen)
 from geometry_msgs.msg import PoseStamped  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -100,6 +101,7 @@ class Demo(Node):
         self.create_subscription(JointState, "/joint_states", self._on_joints, 10)
         self.plan_client = self.create_client(PlanInHand, "/dmg_planner/plan")
         self.graphs_client = self.create_client(ManageGraphs, "/dmg_planner/manage_graphs")
+        self.perception_params = self.create_client(SetParameters, "/perception/set_parameters")
         self.action = ActionClient(self, ExecutePlan, "/dmg_executor/execute")
         # the action's feedback, one JSON object per message, for the bag (rosbags cannot write the
         # action's own feedback type, an action type nested in another)
@@ -166,6 +168,18 @@ def call(client, request, timeout: float = 120.0):
     if not done.wait(timeout):
         raise SystemExit(f"[demo] {client.srv_name} did not answer within {timeout} s")
     return future.result()
+
+
+def stop_completing(demo: Demo) -> None:
+    """Set perception_node's completion_period to 0 (no completions): the executor sends no views,
+    and a completion takes a core for a second or more of the two this machine has."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+
+    value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=0.0)
+    request = SetParameters.Request(parameters=[Parameter(name="completion_period", value=value)])
+    (answer,) = call(demo.perception_params, request, timeout=10.0).results
+    if not answer.successful:
+        print(f"[demo] perception kept completing: {answer.reason}")
 
 
 def describe(response) -> None:
@@ -303,7 +317,7 @@ def main() -> int:
               "-p", f"seed:={args.seed}", "-p", "depth_rate:=1.0", "-p", "rgb_rate:=1.0"),
         start("perception_node", "--ros-args", *PERCEPTION),
         start("planner_node", "--ros-args", "-p", f"graph_dir:={graph_dir}"),
-        start("executor_node", "--ros-args", "-p", f"tag_size:={TAG_SIZE}",
+        start("executor_node", "--ros-args", "-p", "use_sim_time:=true", "-p", f"tag_size:={TAG_SIZE}",
               "-p", f"update_from_views:={'true' if args.update_from_views else 'false'}"),
     ]  # fmt: skip
     rclpy.init()
@@ -342,6 +356,8 @@ def main() -> int:
             goal.initial_grasp, goal.desired_grasp = grasp_to_msg(Gi), grasp_to_msg(Gd)
             goal.criterion = request.criterion  # replans and corrections: as this plan was made
             goal.parameter_names, goal.parameter_values = request.parameter_names, request.parameter_values
+            if not args.update_from_views:  # the plan is made: no more clouds needed (two cores)
+                stop_completing(demo)
             print(f"[demo] ExecutePlan: {len(first.motions)} motions, closed loop on the AprilTag")
             log = []
             res = execute(demo, goal, log)

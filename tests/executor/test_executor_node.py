@@ -43,7 +43,7 @@ def nodes(launch_node, tmp_path):
         ["sim_node", "--ros-args", "-p", "object:=gelatin_box", "-p", "object_rpy:=[1.5707963,0.0,0.0]",
          "-p", "object_xyz:=[0.0,0.0,0.0]", "-p", "exact:=true", "-p", "depth_rate:=0.0"],
     )  # fmt: skip
-    executor = launch_node(["executor_node"])
+    executor = launch_node(["executor_node", "--ros-args", "-p", "use_sim_time:=true"])
     return planner, sim, executor
 
 
@@ -239,3 +239,66 @@ def test_replans_ask_the_planner_with_the_plans_own_criterion_and_parameters():
         node.destroy_node()
         stand_in.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def test_a_slow_sim_is_waited_for_on_its_clock_and_one_that_stops_ends_the_goal(
+    launch_node, call, ros_client_node, tmp_path
+):
+    """Bug it catches: the executor timing phases, gripper moves and image waits on the wall clock.
+    A sim that runs slower than real time (here at half pace, as a loaded machine runs it) then
+    fails every phase with "did not reach the end of a phase within settle_s"; on the sim's /clock
+    (use_sim_time) it waits as long as the robot takes. And a clock that stops (the sim gone
+    mid-push) ends the goal with that reason instead of waiting for ever."""
+    launch_node(
+        ["planner_node", "--ros-args", "-p", f"graph_dir:={tmp_path / 'graphs'}"],
+        ready_service=(ManageGraphs, "/dmg_planner/manage_graphs"),
+    )
+    sim = launch_node(
+        ["sim_node", "--ros-args", "-p", "object:=gelatin_box", "-p", "object_rpy:=[1.5707963,0.0,0.0]",
+         "-p", "object_xyz:=[0.0,0.0,0.0]", "-p", "exact:=true", "-p", "depth_rate:=0.0", "-p", "rgb_rate:=0.0",
+         "-p", "real_time_factor:=0.5"],
+    )  # fmt: skip
+    executor = launch_node(
+        ["executor_node", "--ros-args", "-p", "use_sim_time:=true", "-p", "settle_s:=0.3",
+         "-p", "clock_stall_s:=2.0"],
+    )  # fmt: skip
+    from rosgraph_msgs.msg import Clock
+
+    goal = plan_goal(call)
+    before = truth_pose(ros_client_node)
+    client = Client(ros_client_node)
+    ticks = []
+    sub = ros_client_node.create_subscription(
+        Clock, "/clock", lambda m: ticks.append((time.monotonic(), m.clock.sec + 1e-9 * m.clock.nanosec)), 100
+    )
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 2.0:
+        ros_client_node.test_executor.spin_once(timeout_sec=0.05)
+    ros_client_node.destroy_subscription(sub)
+    (w0, c0), (w1, c1) = ticks[0], ticks[-1]
+    assert 0.1 < (c1 - c0) / (w1 - w0) < 0.6, ticks  # the sim's clock at half the wall's pace, at most
+    _, result = client.send(goal, timeout=240)
+    assert result.success, result.message
+    moved = truth_pose(ros_client_node) - before
+    assert moved[0] == pytest.approx(-0.015, abs=1.5e-3), moved
+
+    back = ExecutePlan.Goal(object_id="gelatin_box", cloud=goal.cloud)
+    req = PlanInHand.Request(
+        object_id="gelatin_box", initial_grasp=grasp_to_msg(GD), desired_grasp=grasp_to_msg(GI)
+    )
+    res = call(PlanInHand, "/dmg_planner/plan", req, timeout=60)
+    assert res.success, res.message
+    back.motions, back.initial_grasp, back.desired_grasp = res.motions, grasp_to_msg(GD), grasp_to_msg(GI)
+    stopped = threading.Event()
+
+    def on_feedback(fb):
+        if fb.phase == "approach" and not stopped.is_set():
+            stopped.set()
+            sim.proc.kill()
+
+    t0 = time.monotonic()
+    _, result = client.send(back, timeout=60, on_feedback=on_feedback)
+    assert stopped.is_set() and not result.success
+    assert "clock stood still" in result.message, result.message
+    assert time.monotonic() - t0 < 30
+    assert executor.proc.poll() is None

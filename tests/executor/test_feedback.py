@@ -475,3 +475,23 @@ def test_the_tag_is_glued_clear_of_the_fingers_at_the_desired_grasp():
         except TagNotVisible:
             seen.append(False)
     assert seen == [False, True]
+
+
+def test_a_still_scene_is_not_rendered_again_but_a_moved_object_is(setup):
+    """TagView keeps the last image's radiance while the robot and the object stand still (sim_node
+    renders a 1080p frame every second) and adds new noise; the object moved 3 mm, the image shows
+    it moved, and moved back, the first image again. Catches a cached image shown after a push (the
+    tag would measure the grasp before it) and noise that repeats."""
+    ex, shape, _, q0, _, _ = setup
+    sim = PushSim(ex.arms, shape, q0, H_T_MESH.copy(), slip=SlipModel.exact(0))
+    view = TagView(sim)
+    rng = np.random.default_rng(0)
+    still = view.image(None)
+    noisy_a, noisy_b = view.image(rng).astype(int), view.image(rng).astype(int)
+    assert np.abs(noisy_a - still).mean() < 3 and np.abs(noisy_a - noisy_b).mean() > 0.5
+    at_start = sim.obj.H_T_mesh.copy()
+    sim.obj.H_T_mesh = planar_motion(0.003, 0.0, 0.0) @ at_start  # 3 mm along x in the holder
+    moved = view.image(None)
+    assert (np.abs(moved.astype(int) - still).max(axis=2) > 60).sum() > 200  # the tag's edges moved
+    sim.obj.H_T_mesh = at_start
+    assert np.array_equal(view.image(None), still)

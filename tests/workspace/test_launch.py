@@ -126,13 +126,18 @@ def test_launch_file_starts_every_node_with_the_yaml(monkeypatch):
         (s.package, s.executable, s.name) for s in NODES
     ]  # the nodes dmg-launch starts
     for n in nodes:
-        (params,) = n.kwargs["parameters"]
+        params, *more = n.kwargs["parameters"]
         assert isinstance(params, LaunchConfiguration) and params.variable_name == "params_file"
         cond = n.kwargs.get("condition")
         if n.kwargs["executable"] == "sim_node":
             assert isinstance(cond, IfCondition) and cond.predicate.variable_name == "sim"
         else:
             assert cond is None
+        if n.kwargs["executable"] == "executor_node":  # it keeps the sim's /clock when the sim runs
+            (clock,) = more
+            assert clock["use_sim_time"].variable_name == "sim"
+        else:
+            assert more == []
 
     for s in NODES:  # each executable is a console script of its package
         pkg_dir = ROOT / "ros2_ws" / "src" / s.package
@@ -333,6 +338,8 @@ def test_dmg_launch_starts_the_suite_with_the_yaml_and_stops_it_on_sigint(
             want["graph_dir"] = str(graphs)
         if node_name == "yumi_sim":
             want["rgb_rate"] = 0.0
+        if node_name == "dmg_executor":
+            want["use_sim_time"] = True  # the executor times the motions on the sim's /clock
         got = parameters_of(ros_client_node, launch, node_name, list(want))
         assert {k: v if isinstance(v, str | bool | int | float) else list(v) for k, v in got.items()} == want
 

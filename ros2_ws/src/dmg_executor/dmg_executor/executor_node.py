@@ -26,6 +26,11 @@ shorter). Each detection is published on `~/tag_pose`
 (PoseStamped in the camera's frame, as apriltag_ros gives the tag pose). Without a tag in view the
 motions count as planned (open loop), and the result says so.
 
+Time is the node's clock: with the simulated robot, run it with `use_sim_time` (sim_node's /clock),
+so that phases, gripper moves and image waits take the robot's time, however slowly a loaded machine
+runs the sim. A clock that stands still for `clock_stall_s` wall seconds (no sim) ends the goal
+with an error. A colour image counts as taken after the arms came to rest by its stamp.
+
 Feedback comes at every phase and after every measurement ("measure"). Cancel stops both arms where
 they are (an empty trajectory: the controllers hold) and reports what was done. A second goal while
 one runs is aborted with a message saying so.
@@ -77,7 +82,7 @@ class ExecutorNode(Node):
         for k, v in {
             "holder": "right", "pusher": "left", "planner_graphs_service": "/dmg_planner/manage_graphs",
             "grasp_tol_m": 0.005, "grasp_tol_deg": 5.0, "success_err_p_m": 0.01, "success_err_o_pct": 10.0,
-            "joint_tol": 0.02, "settle_s": 3.0, "joint_state_wait_s": 10.0,
+            "joint_tol": 0.02, "settle_s": 3.0, "joint_state_wait_s": 10.0, "clock_stall_s": 5.0,
             "closed_loop": True, "tag_id": 0, "tag_size": 0.03, "tag_family": "36h11",
             "rgb_topic": "/kinect/rgb/image_raw", "rgb_info_topic": "/kinect/rgb/camera_info",
             "image_wait_s": 3.0, "plan_service": "/dmg_planner/plan", "replan_timeout_s": 20.0,
@@ -112,7 +117,7 @@ class ExecutorNode(Node):
             ManageGraphs, self.p("planner_graphs_service"), callback_group=actions
         )
         self.planner = self.create_client(PlanInHand, self.p("plan_service"), callback_group=actions)
-        self._image: tuple[float, np.ndarray, str] | None = None  # (received [monotonic s], rgb, frame)
+        self._image: tuple[float, np.ndarray, str] | None = None  # (its stamp [s], rgb, frame)
         self._camera: Camera | None = None
         self.create_subscription(Image, self.p("rgb_topic"), self.on_image, 2, callback_group=sensors)
         self.create_subscription(
@@ -180,8 +185,9 @@ class ExecutorNode(Node):
             return
         image = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, channels)
         image = {"rgb8": image, "bgr8": image[..., ::-1], "mono8": np.repeat(image, 3, axis=2)}[msg.encoding]
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         with self._q_lock:
-            self._image = (time.monotonic(), np.ascontiguousarray(image), msg.header.frame_id)
+            self._image = (stamp, np.ascontiguousarray(image), msg.header.frame_id)
 
     def on_view(self, msg: PointCloud2) -> None:
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
@@ -209,16 +215,30 @@ class ExecutorNode(Node):
         P_O, N_O = view_in_object_frame(P, N, G)
         return arrays_to_msg(P_O, N_O, f, frame_id="object")
 
-    @staticmethod
-    def _wait_for(read: Callable[[], T | None], wait_s: float, period: float) -> T | None:
-        """read()'s first value that is not None within wait_s [s], polled every period [s]; else None."""
-        deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline:
+    def now(self) -> float:
+        """The node's clock [s] (ROS time: sim_node's /clock under use_sim_time)."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _wait_for(self, read: Callable[[], T | None], wait_s: float, period: float) -> T | None:
+        """read()'s first value that is not None within wait_s [s] of the node's clock, polled every
+        period [wall s]; else None. ExecutorError if the clock stands still for clock_stall_s wall s."""
+        deadline = self.now() + wait_s
+        last, last_wall = self.now(), time.monotonic()
+        while True:
             got = read()
             if got is not None:
                 return got
+            now = self.now()
+            if now >= deadline:
+                return None
+            if now != last:
+                last, last_wall = now, time.monotonic()
+            elif time.monotonic() - last_wall > float(self.p("clock_stall_s")):
+                raise ExecutorError(
+                    f"the clock stood still for {self.p('clock_stall_s')} s: use_sim_time is on "
+                    "but nothing publishes /clock (is sim_node running?)"
+                )
             time.sleep(period)
-        return None
 
     # ---------- the action ----------
 
@@ -292,7 +312,7 @@ class ExecutorNode(Node):
         if not self.p("closed_loop"):
             return None, "closed_loop is off"
         try:
-            image, frame, q = self._fresh_image(time.monotonic())
+            image, frame, q = self._fresh_image(self.now())
             camera = self._camera
             eye = TagGrasp(
                 self.core, camera, lambda q: rgb.world_T_color(self.core.arms.model, self._fk_data, q),
@@ -305,7 +325,7 @@ class ExecutorNode(Node):
         return eye, ""
 
     def _fresh_image(self, after: float) -> tuple[np.ndarray, str, np.ndarray]:
-        """(rgb image, its frame, q) of the first colour image received after `after` [monotonic s]."""
+        """(rgb image, its frame, q) of the first colour image stamped after `after` [s, the node's clock]."""
         wait = float(self.p("image_wait_s"))
 
         def fresh() -> tuple[float, np.ndarray, str] | None:
@@ -326,7 +346,7 @@ class ExecutorNode(Node):
 
     def _measure(self, eye: TagGrasp) -> Grasp:
         """The grasp measured in the first image taken after the arms came to rest."""
-        image, frame, q = self._fresh_image(time.monotonic())
+        image, frame, q = self._fresh_image(self.now())
         G = eye.measure(image, q)
         self._publish_tag(eye, frame)
         return G
@@ -348,8 +368,7 @@ class ExecutorNode(Node):
         request.parameter_names, request.parameter_values = names, values
         request.initial_grasp, request.desired_grasp = grasp_to_msg(G), grasp_to_msg(Gd)
         if self.p("update_from_views"):  # a view taken now, with the arms at rest: the graph updated with it
-            now = self.get_clock().now().nanoseconds * 1e-9
-            view = self._new_view(G, now)
+            view = self._new_view(G, self.now())
             if view is not None:
                 request.cloud = view
                 self.views_sent += 1
@@ -423,24 +442,28 @@ class ExecutorNode(Node):
     # ---------- talking to the controllers ----------
 
     def _run(self, traj, should_stop) -> bool:
-        """Send one phase to the arms controller and wait until the joints reach its end (False: cancelled)."""
+        """Send one phase to the arms controller and wait until the joints reach its end (False:
+        cancelled); the phase's time and settle_s are the node clock's."""
         self.pub_arms.publish(self._trajectory_msg(traj))
         end = traj.sample(traj.duration)[0][self.core.arms.arm_q_idx]
-        t_end = time.monotonic() + traj.duration
-        while True:
+        t_end = self.now() + traj.duration
+        stopped = "stopped"
+
+        def done():
             if should_stop():
-                return False
-            q, now = self.q(), time.monotonic()
+                return stopped
+            q = self.q()
             reached = q is not None and np.max(np.abs(q[self.core.arms.arm_q_idx] - end)) < self.p(
                 "joint_tol"
             )
-            if reached and now >= t_end:
-                return True
-            if now > t_end + float(self.p("settle_s")):
-                raise ExecutorError(
-                    f"the arms did not reach the end of a {traj.duration:.2f} s phase within {self.p('settle_s')} s"
-                )
-            time.sleep(0.01)
+            return True if reached and self.now() >= t_end else None
+
+        got = self._wait_for(done, traj.duration + float(self.p("settle_s")), 0.01)
+        if got is None:
+            raise ExecutorError(
+                f"the arms did not reach the end of a {traj.duration:.2f} s phase within {self.p('settle_s')} s"
+            )
+        return got is True
 
     def _trajectory_msg(self, traj) -> JointTrajectory:
         n = max(2, int(np.ceil(traj.duration * SEND_RATE)) + 1)
@@ -457,7 +480,7 @@ class ExecutorNode(Node):
         msg = JointTrajectory(joint_names=[yd.GRIPPER_JOINTS[side][0]])
         msg.points.append(JointTrajectoryPoint(positions=[opening / 2], time_from_start=_duration(seconds)))
         self.pub_grip[side].publish(msg)
-        time.sleep(seconds)
+        self._wait_for(lambda: None, seconds, 0.01)  # the fingers' time, on the node's clock
 
     def _hold(self) -> None:
         """Both arms stop where they are: an empty trajectory makes the controller hold."""

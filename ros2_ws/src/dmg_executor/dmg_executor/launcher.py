@@ -64,6 +64,12 @@ NODES = (
 )
 
 
+# The nodes that keep the sim's time (use_sim_time) when sim_node runs: the executor times the robot's
+# motions. Perception goes by its messages' stamps and the planner's budget is compute time, so they
+# stay off /clock (each node on it spends CPU on every tick).
+SIM_TIME = ("executor_node",)
+
+
 class LaunchError(Exception):
     """Bad arguments, a bad parameter file or a node that cannot be started (exit 2)."""
 
@@ -311,7 +317,11 @@ def prepare(args: argparse.Namespace) -> tuple[list[NodeSpec], list[list[str]], 
     for w in check_params_file(params_file, specs):
         say(f"warning: {w}")
     overrides = parse_overrides(args.param, specs)
-    argvs = [node_argv(s, params_file, overrides[s.name]) for s in specs]
+    clock = [] if args.no_sim else ["use_sim_time:=true"]  # the sim's /clock (a user's -p still wins)
+    argvs = [
+        node_argv(s, params_file, (clock if s.executable in SIM_TIME else []) + overrides[s.name])
+        for s in specs
+    ]
     rng = args.discovery_range or os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or "LOCALHOST"
     if rng not in DISCOVERY_RANGES:
         raise LaunchError(f"ROS_AUTOMATIC_DISCOVERY_RANGE={rng!r}: use one of {', '.join(DISCOVERY_RANGES)}")

@@ -47,6 +47,8 @@ __all__ = [
     "depth_T_color",
     "place_tag",
     "render_rgb",
+    "radiance",
+    "with_noise",
     "robot_occluders",
     "scaled",
     "world_T_color",
@@ -240,6 +242,19 @@ def render_rgb(
     Returns:
         (H, W, 3) uint8 RGB.
     """
+    img = radiance(camera, camera_T_world, robot_shapes, objects, blur, tag_samples)
+    return with_noise(img, rng, noise)
+
+
+def radiance(
+    camera: Camera,
+    camera_T_world: np.ndarray,
+    robot_shapes,
+    objects=(),
+    blur: float = 0.0,
+    tag_samples: int = 89,
+) -> np.ndarray:
+    """render_rgb's image before its noise and rounding: (H, W, 3) float32 grey levels."""
     camera_T_world = check_pose(camera_T_world, "camera_T_world")
     if isinstance(tag_samples, bool) or not isinstance(tag_samples, int) or not 1 <= tag_samples <= 1024:
         raise TagError(f"tag_samples must be an integer in 1..1024, got {tag_samples!r}")
@@ -257,9 +272,19 @@ def render_rgb(
     img = (albedo * shade[:, None]).reshape(camera.height, camera.width, 3)
     if blur > 0:
         img = cv2.GaussianBlur(img, (0, 0), float(blur))
+    return img
+
+
+def with_noise(img: np.ndarray, rng: np.random.Generator | None, noise: float = 2.0) -> np.ndarray:
+    """radiance()'s image with render_rgb's luminance noise (none without rng), as uint8 RGB."""
     if rng is not None and noise > 0:
-        img += np.float32(noise) * rng.standard_normal((*img.shape[:2], 1), dtype=np.float32)
-    return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+        img = img + np.float32(noise) * rng.standard_normal((*img.shape[:2], 1), dtype=np.float32)
+        img += np.float32(0.5)
+    else:
+        img = img + np.float32(0.5)
+    return np.clip(img, 0, 255, out=img).astype(
+        np.uint8
+    )  # (in place: a 1080p clip into a new array is slower)
 
 
 @lru_cache(maxsize=4)

@@ -273,6 +273,7 @@ class TagView:
         from dmg_executor.tag import Tag
 
         self.sim, self.blur = sim, float(blur)
+        self._last: tuple[tuple[bytes, bytes], np.ndarray] | None = None  # (scene, its radiance)
         self.model, self.collision_model, _ = yd.load_models()
         self.data = self.model.createData()
         self.camera = rgb.color_camera(scale=scale)
@@ -312,9 +313,19 @@ class TagView:
         return out
 
     def image(self, rng: np.random.Generator | None = None) -> np.ndarray:
-        """An rgb8 image (H, W, 3) of the scene now, with image noise (and Gaussian blur of `blur` px)."""
+        """An rgb8 image (H, W, 3) of the scene now, with image noise (and Gaussian blur of `blur` px).
+
+        A scene that has not moved since the last image (the robot and the object where they were)
+        is not rendered again: the new image is the last one's radiance with new noise."""
         from dmg_executor import rgb
 
-        objects = [(self.sim.mesh, self.sim.world_T_mesh(), self.tag)]
-        camera_T_world = np.linalg.inv(self.world_T_camera())
-        return rgb.render_rgb(self.camera, camera_T_world, self.shapes(), objects, rng=rng, blur=self.blur)
+        world_T_mesh = self.sim.world_T_mesh()
+        key = (self.sim.q.tobytes(), world_T_mesh.tobytes())
+        if self._last is None or self._last[0] != key:
+            objects = [(self.sim.mesh, world_T_mesh, self.tag)]
+            camera_T_world = np.linalg.inv(self.world_T_camera())
+            self._last = (
+                key,
+                rgb.radiance(self.camera, camera_T_world, self.shapes(), objects, blur=self.blur),
+            )
+        return rgb.with_noise(self._last[1], rng)

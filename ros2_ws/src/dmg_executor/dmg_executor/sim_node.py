@@ -1,7 +1,19 @@
 """sim_node: the simulated YuMi behind the topics a real one has under ros2_control.
 
 It runs `PushSim` (a kinematic YuMi holding a YCB stand-in in its right gripper, the object moved only
-by the left gripper's pads) in real time at `rate` Hz, and talks as a YuMi ROS 2 driver does:
+by the left gripper's pads) at `rate` Hz of its own clock, and talks as a YuMi ROS 2 driver does.
+
+Its clock is the simulation's, as Gazebo's is: every step advances it by 1 / `rate` s and it is
+published on `/clock` (rosgraph_msgs/Clock, every WAKE_S of the wall clock; it starts at the wall
+clock's time when the node starts).
+Every stamp is that clock's, and the images and joint states come every so many steps, rendered in
+the step they are stamped with. The clock keeps up with `real_time_factor` times the wall clock when
+the CPU allows (steps run back to back to catch up, at most `max_lag_s` behind) and otherwise runs
+slower, so a loaded machine slows the robot down instead of making it jump: the arms and the object
+move the same. The trajectory topics are read in a thread of their own, so a command (a hold, say)
+takes effect at the step it arrives in, rendering or not. Nodes that wait on the robot's motion
+(executor_node) run with `use_sim_time`.
+The topics:
 
 - subscribes `trajectory_msgs/JointTrajectory` on `/yumi_arms_controller/joint_trajectory` (one
   controller for the 14 arm joints, so the arms move in step) and on
@@ -22,13 +34,16 @@ by the left gripper's pads) in real time at `rate` Hz, and talks as a YuMi ROS 2
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
@@ -54,6 +69,7 @@ from dmg_perception.shapes import pose, ycb_shape
 ARMS_TOPIC = "/yumi_arms_controller/joint_trajectory"
 GRIPPER_TOPIC = "/yumi_gripper_{s}_controller/joint_trajectory"
 TRUTH_POSE, TRUTH_HELD = "/sim/truth/object_pose", "/sim/truth/held"
+WAKE_S = 0.02  # the node wakes this often and runs the steps due [s] (an rclpy timer per step costs more than the step)
 
 
 class SimNode(Node):
@@ -66,6 +82,8 @@ class SimNode(Node):
             "object_xyz": [0.05, 0.0, 0.0],  # the mesh frame in the holding tcp [m] (HeldObjectSim's)
             "object_rpy": [0.0, 0.0, 0.0],
             "rate": 250.0,
+            "real_time_factor": 1.0,  # the clock's pace against the wall clock's, at most
+            "max_lag_s": 0.5,  # behind the wall clock by more, the clock gives up catching up [s]
             "joint_state_rate": 100.0,
             "depth_rate": 2.0,
             "rgb_rate": 1.0,
@@ -94,22 +112,34 @@ class SimNode(Node):
             s: JointTrajectoryFollower([yd.GRIPPER_JOINTS[s][0]], [self.sim.arms.finger(self.sim.q, s)])
             for s in yd.SIDES
         }
-        self.create_subscription(JointTrajectory, ARMS_TOPIC, self.on_arms, 10)
+        self._lock = threading.Lock()  # the followers and the step count: commands vs steps
+        commands = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(JointTrajectory, ARMS_TOPIC, self.on_arms, 10, callback_group=commands)
         for s in yd.SIDES:
             self.create_subscription(
-                JointTrajectory, GRIPPER_TOPIC.format(s=s[0]), lambda msg, s=s: self.on_gripper(s, msg), 10
-            )
+                JointTrajectory, GRIPPER_TOPIC.format(s=s[0]), lambda msg, s=s: self.on_gripper(s, msg), 10,
+                callback_group=commands,
+            )  # fmt: skip
         self.pub_js = self.create_publisher(JointState, "/joint_states", 10)
         self.pub_depth = self.create_publisher(Image, "/kinect/depth/image_raw", 2)
         self.pub_info = self.create_publisher(CameraInfo, "/kinect/depth/camera_info", 2)
         self.pub_pose = self.create_publisher(PoseStamped, TRUTH_POSE, 10)
         self.pub_held = self.create_publisher(Bool, TRUTH_HELD, 10)
-        self.t0 = time.monotonic()
-        self.create_timer(1.0 / float(g("rate")), self.on_tick)
-        self.create_timer(1.0 / float(g("joint_state_rate")), self.publish_state)
-        if float(g("depth_rate")) > 0:
-            self.create_timer(1.0 / float(g("depth_rate")), self.publish_depth)
-        if float(g("rgb_rate")) > 0:
+        self.pub_clock = self.create_publisher(Clock, "/clock", 10)
+        rate, factor = float(g("rate")), float(g("real_time_factor"))
+        if not (np.isfinite(rate) and rate > 0 and np.isfinite(factor) and factor > 0):
+            raise ValueError(f"rate ({rate}) and real_time_factor ({factor}) must be positive")
+        self.dt_ns, self.steps = int(round(1e9 / rate)), 0
+        self.t0_ns = time.time_ns()  # the clock at step 0
+        self.pace = factor * rate  # steps per wall second, at most
+        self.max_lag = max(1, int(float(g("max_lag_s")) * rate))  # [steps]
+        self.wall0, self.steps0 = time.monotonic(), 0  # where the pace is counted from
+        self.per_step = {  # publisher: its messages per step (its rate / rate; 0: never)
+            self.publish_state: float(g("joint_state_rate")) / rate,
+            self.publish_depth: max(0.0, float(g("depth_rate"))) / rate,
+            self.publish_rgb: max(0.0, float(g("rgb_rate"))) / rate,
+        }
+        if self.per_step[self.publish_rgb] > 0:
             self.pub_rgb = self.create_publisher(Image, "/kinect/rgb/image_raw", 2)
             self.pub_rgb_info = self.create_publisher(CameraInfo, "/kinect/rgb/camera_info", 2)
             size, scale = float(g("tag_size")), float(g("rgb_scale"))
@@ -118,7 +148,7 @@ class SimNode(Node):
             except TagError as e:
                 self.get_logger().warning(f"no AprilTag on the object: {e}")
                 self.view = TagView(self.sim, int(g("tag_id")), size, scale, with_tag=False)
-            self.create_timer(1.0 / float(g("rgb_rate")), self.publish_rgb)
+        self.create_timer(max(1.0 / rate, WAKE_S), self.on_timer)
         self.get_logger().info(f"simulating the YuMi holding {g('object')} ({self.sim.obj})")
 
     def _make_sim(self, g) -> PushSim:
@@ -136,7 +166,12 @@ class SimNode(Node):
         return PushSim(arms, ycb_shape(str(g("object"))), q0, H_T_mesh, slip=slip)
 
     def now(self) -> float:
-        return time.monotonic() - self.t0
+        """The simulation's time since step 0 [s]."""
+        return self.steps * self.dt_ns * 1e-9
+
+    def t_ns(self) -> int:
+        """The clock [ns]: what /clock says and every message is stamped with."""
+        return self.t0_ns + self.steps * self.dt_ns
 
     def on_arms(self, msg: JointTrajectory) -> None:
         self._follow(self.arms, msg, "arms")
@@ -145,22 +180,48 @@ class SimNode(Node):
         self._follow(self.grippers[side], msg, f"gripper {side}")
 
     def _follow(self, follower: JointTrajectoryFollower, msg: JointTrajectory, what: str) -> None:
-        """Start following msg; a malformed one is refused with a warning and the joints hold."""
+        """Start following msg from this step; a malformed one is refused with a warning and the joints hold."""
         try:
             if not msg.points:
-                follower.hold(self.now())
+                with self._lock:
+                    follower.hold(self.now())
                 return
             times = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
             has_v = all(len(p.velocities) == len(msg.joint_names) for p in msg.points)
-            follower.set_trajectory(
-                self.now(), list(msg.joint_names), times, [list(p.positions) for p in msg.points],
-                [list(p.velocities) for p in msg.points] if has_v else None,
-            )  # fmt: skip
+            with self._lock:
+                follower.set_trajectory(
+                    self.now(), list(msg.joint_names), times, [list(p.positions) for p in msg.points],
+                    [list(p.velocities) for p in msg.points] if has_v else None,
+                )  # fmt: skip
         except (TrajectoryError, ValueError) as e:
             self.get_logger().warning(f"{what}: trajectory refused: {e}")
 
-    def on_tick(self) -> None:
-        """One control period: the joints where the controllers put them, then the object's physics."""
+    def on_timer(self) -> None:
+        """The steps the wall clock allows since the last call (none while ahead, at most max_lag)."""
+        due = self.steps0 + int((time.monotonic() - self.wall0) * self.pace)
+        if due - self.steps > self.max_lag:  # fallen behind: the clock runs slower from here
+            self.wall0, self.steps0 = time.monotonic(), self.steps
+            due = self.steps + 1
+        if due > self.steps:
+            for _ in range(due - self.steps):
+                self.step()
+            self.pub_clock.publish(Clock(clock=stamp(self.t_ns())))
+
+    def step(self) -> None:
+        """One control period: the joints where the controllers put them, the object's physics, the
+        clock one period on, and the messages due at this step (/clock goes out after the steps of a
+        wake-up: 250 Hz of /clock would cost every node on it a quarter of a core)."""
+        with self._lock:
+            self.steps += 1
+            q = self.commanded()
+        self.sim.tick(q)
+        t_ns = self.t_ns()
+        for publish, per_step in self.per_step.items():
+            if int(self.steps * per_step) > int((self.steps - 1) * per_step):
+                publish(t_ns)
+
+    def commanded(self) -> np.ndarray:
+        """The joints where the controllers put them at this step (the holder's fingers stop on the object)."""
         t = self.now()
         q = self.sim.q.copy()
         q[self.arm_idx] = self.arms.sample(t)[0]
@@ -169,25 +230,22 @@ class SimNode(Node):
             if s == self.sim.holder:
                 travel = max(travel, self.sim.obj.opening / 2)  # fingers stop on the object
             q = self.sim.arms.with_finger(q, s, travel)
-        self.sim.tick(q)
+        return q
 
-    def publish_state(self) -> None:
-        t_ns = time.time_ns()
+    def publish_state(self, t_ns: int) -> None:
         self.render.q = self.sim.q
         self.pub_js.publish(self.render.joint_state(t_ns))
         tcp = yd.GRIPPER_FRAMES[self.sim.holder]["tcp"]
         self.pub_pose.publish(pose_to_msg(self.sim.obj.H_T_mesh, tcp, stamp(t_ns)))
         self.pub_held.publish(Bool(data=bool(self.sim.held)))
 
-    def publish_depth(self) -> None:
-        t_ns = time.time_ns()
+    def publish_depth(self, t_ns: int) -> None:
         r = self.render
         r.follow(self.sim)
         self.pub_info.publish(r.camera_info(t_ns))
         self.pub_depth.publish(r.depth_image(t_ns, self.rng))
 
-    def publish_rgb(self) -> None:
-        t_ns = time.time_ns()
+    def publish_rgb(self, t_ns: int) -> None:
         msg = rgb_image(self.view.image(self.rng), RGB_FRAME, t_ns)
         self.pub_rgb_info.publish(camera_info(self.view.camera, RGB_FRAME, t_ns))
         self.pub_rgb.publish(msg)
@@ -197,7 +255,7 @@ def main(args=None):
     rclpy.init(args=args)
     node = SimNode()
     try:
-        rclpy.spin(node)
+        rclpy.spin(node, executor=MultiThreadedExecutor(num_threads=2))  # steps; commands
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -31,6 +31,7 @@ NODES = [
 def generate_launch_description():
     default_params = os.path.join(get_package_share_directory("dmg_executor"), "config", "dmg.yaml")
     params_file = LaunchConfiguration("params_file")
+    sim = LaunchConfiguration("sim")
     actions = [
         DeclareLaunchArgument(
             "params_file", default_value=default_params, description="YAML of the nodes' parameters"
@@ -45,10 +46,11 @@ def generate_launch_description():
                 package=package,
                 executable=executable,
                 name=name,
-                parameters=[params_file],
+                # with the sim, the executor keeps its time (/clock): use_sim_time is `sim`
+                parameters=[params_file] + ([{"use_sim_time": sim}] if executable == "executor_node" else []),
                 output="screen",
                 emulate_tty=True,
-                condition=IfCondition(LaunchConfiguration("sim")) if executable == "sim_node" else None,
+                condition=IfCondition(sim) if executable == "sim_node" else None,
             )
         )
     return LaunchDescription(actions)

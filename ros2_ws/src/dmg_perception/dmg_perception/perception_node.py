@@ -171,7 +171,9 @@ class PerceptionNode(Node):
         self.pub_pv = self.create_publisher(PointCloud2, "~/visible_cloud", 5)
         self.pub_po = self.create_publisher(PointCloud2, "~/completed_cloud", 5)
         self.create_subscription(CameraInfo, g("camera_info_topic"), self.on_camera_info, 5)
-        self.create_subscription(JointState, g("joint_states_topic"), self.on_joint_state, 50)
+        self.create_subscription(
+            JointState, g("joint_states_topic"), self.on_joint_state, 200
+        )  # (a sim catching up sends bursts)
         self.create_subscription(Image, g("depth_topic"), self.on_depth, qos_profile_sensor_data)
         self.create_service(
             CompleteShape,
