@@ -29,8 +29,9 @@ class GraphGeneration:
 
         thetas: what check_grasp returned for Gi and Gd, when the caller has checked them already.
         """
-        self.check_grasp(Gi, desired=False, thetas=False)  # validate both before changing the graph
-        self.check_grasp(Gd, desired=True, thetas=False)
+        if thetas is None:  # validate both before changing the graph
+            self.check_grasp(Gi, desired=False, thetas=False)
+            self.check_grasp(Gd, desired=True, thetas=False)
         toward = Gd.g1 - Gi.g1
         toward = toward - (toward @ Gi.line) * Gi.line
         along = self.patch_axis(Gi.g1, Gi.line)

@@ -95,8 +95,10 @@ def working_copy(dmg: OnlineDMG) -> OnlineDMG:
 
 
 def _node_copy(n):
-    """A copy of a node with its own Phi and Theta (dataclasses.replace, five times faster)."""
-    m = copy.copy(n)
+    """A copy of a node with its own Phi and Theta (its fields copied as a dict: copy.copy goes
+    through __reduce_ex__ and takes three times as long, dataclasses.replace fifteen)."""
+    m = object.__new__(type(n))
+    m.__dict__.update(n.__dict__)
     m.Phi, m.Theta = n.Phi.copy(), n.Theta.copy()
     return m
 

@@ -11,9 +11,9 @@ import numpy as np
 from dmg_planner.dmg import LINE_COS, OnlineDMG, TaskNodes, motion_cone_ok
 from dmg_planner.geometry import angle_about, axis_angle_matrix, cross3, matrix_to_quat, unit
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import pad_fits, pad_normal, roll_bins
+from dmg_planner.gripper import pad_normal, roll_bins
 from dmg_planner.motions import Motion
-from dmg_planner.shortcut import fewest_motions
+from dmg_planner.shortcut import fewest_motions, pad_room
 
 CRITERIA = ("shortest", "certainty")
 MERGE_COS = np.cos(np.radians(15.0))  # translations this close in direction may become one push
@@ -245,9 +245,9 @@ def to_motions(dmg: OnlineDMG, path: Path, Gi: Grasp, Gd: Grasp) -> tuple[list[M
 def presses(dmg: OnlineDMG, pp: int, c: np.ndarray, t: np.ndarray, R: np.ndarray) -> bool:
     """Whether a pusher can press push point pp (at c from the grasp centre) all along the
     translation t with the gripper at R (GripperModel.pusher_can_push), its pad laid as the
-    executor lays it (pad_normal) and with room there (pad_fits)."""
+    executor lays it (pad_normal) and with room there (pad_fits, shortcut.pad_room)."""
     n = pad_normal(dmg.cloud, pp, t)
-    return dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]) and pad_fits(dmg.cloud, pp, n)
+    return dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]) and pad_room(dmg, pp, t)
 
 
 def unpressable_edge(dmg: OnlineDMG, path: Path, motions: list[Motion], Gi: Grasp) -> tuple[int, int] | None:

@@ -39,7 +39,7 @@ from dmg_planner.geometry import (
     unit,
 )
 from dmg_planner.grasp import Grasp
-from dmg_planner.gripper import pad_fits, pad_normal, theta_runs
+from dmg_planner.gripper import PAD_FLAT_MIN_F, pad_fits, pad_normal, theta_runs
 from dmg_planner.motions import Motion
 
 CHUNK = 4  # grasps along a shortcut whose Theta is computed at once (the search stops at a blocked one)
@@ -138,7 +138,8 @@ class _Search:
         self.cuts: dict[tuple[int, int], list | None] = {}  # shortcut -> [states so far, C1, width, done]
         # the least certainty f under the fingertips at each path grasp: a shortcut keeps at least
         # what the path it replaces keeps (the most certain path stays clear of an uncertain patch)
-        self.f_W = [float(dmg.cloud.f_at(np.array(w)).min()) for w in self.W]
+        f = dmg.cloud.f_at(np.array(self.W).reshape(-1, 3)).reshape(len(self.W), 2)  # (one query)
+        self.f_W = [float(x) for x in f.min(axis=1)]
         self.goal = A.desired
         M_K = self.M[self.K]
         if not (M_K >> self.goal) & 1:  # the desired angle is not free at the goal node: the nearest free one
@@ -230,9 +231,19 @@ class _Search:
         pp = int(dmg.cloud.push_point(W[i][0][None], W[i][1][None], t[None])[0])
         if pp < 0 or not motion_cone_ok(dmg.cloud, dmg.params, np.array([pp]), t[None])[0]:
             return None
-        if dmg.params.pusher_reach and not pad_fits(dmg.cloud, pp, pad_normal(dmg.cloud, pp, t)):
+        if dmg.params.pusher_reach and not pad_room(dmg, pp, t):
             return None  # the pusher's pad has no room at the push point
         return pp, *swept
+
+
+def pad_room(dmg: OnlineDMG, pp: int, t: np.ndarray) -> bool:
+    """gripper.pad_fits at push point pp with the pad laid for the translation t (pad_normal); where
+    the pad lies on the cloud's own normal (a flat face) the answer depends on pp alone and is kept
+    with the graph's memo, for the next requests and the working copies."""
+    n = pad_normal(dmg.cloud, pp, t)
+    if dmg.cloud.f[pp] >= PAD_FLAT_MIN_F:
+        return dmg.memoized(("pad_fits", pp), lambda: pad_fits(dmg.cloud, pp, n))
+    return pad_fits(dmg.cloud, pp, n)
 
 
 def _bins(a: np.ndarray, r: np.ndarray, Z: np.ndarray, step: float, n: int) -> np.ndarray:
