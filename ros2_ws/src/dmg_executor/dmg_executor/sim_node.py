@@ -202,10 +202,15 @@ class SimNode(Node):
         if due - self.steps > self.max_lag:  # fallen behind: the clock runs slower from here
             self.wall0, self.steps0 = time.monotonic(), self.steps
             due = self.steps + 1
-        if due > self.steps:
-            for _ in range(due - self.steps):
-                self.step()
-            self.pub_clock.publish(Clock(clock=stamp(self.t_ns())))
+        try:
+            if due > self.steps:
+                for _ in range(due - self.steps):
+                    self.step()
+                self.pub_clock.publish(Clock(clock=stamp(self.t_ns())))
+        except Exception:
+            if self.context.ok():
+                raise
+            # Ctrl-C: rclpy shuts the context down (the publishers with it) before the spin ends
 
     def step(self) -> None:
         """One control period: the joints where the controllers put them, the object's physics, the
