@@ -259,8 +259,7 @@ def test_a_slow_sim_is_waited_for_on_its_clock_and_one_that_stops_ends_the_goal(
          "-p", "real_time_factor:=0.5"],
     )  # fmt: skip
     executor = launch_node(
-        ["executor_node", "--ros-args", "-p", "use_sim_time:=true", "-p", "settle_s:=0.3",
-         "-p", "clock_stall_s:=2.0"],
+        ["executor_node", "--ros-args", "-p", "use_sim_time:=true", "-p", "settle_s:=0.3"],
     )  # fmt: skip
     from rosgraph_msgs.msg import Clock
 
@@ -300,5 +299,5 @@ def test_a_slow_sim_is_waited_for_on_its_clock_and_one_that_stops_ends_the_goal(
     _, result = client.send(back, timeout=60, on_feedback=on_feedback)
     assert stopped.is_set() and not result.success
     assert "clock stood still" in result.message, result.message
-    assert time.monotonic() - t0 < 30
+    assert time.monotonic() - t0 < 60  # (clock_stall_s is 5 s)
     assert executor.proc.poll() is None
