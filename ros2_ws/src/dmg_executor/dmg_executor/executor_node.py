@@ -222,8 +222,8 @@ class ExecutorNode(Node):
     def _wait_for(self, read: Callable[[], T | None], wait_s: float, period: float) -> T | None:
         """read()'s first value that is not None within wait_s [s] of the node's clock, polled every
         period [wall s]; else None. ExecutorError if the clock stands still for clock_stall_s wall s."""
-        deadline = self.now() + wait_s
         last, last_wall = self.now(), time.monotonic()
+        deadline = last + wait_s
         while True:
             got = read()
             if got is not None:
@@ -447,11 +447,10 @@ class ExecutorNode(Node):
         self.pub_arms.publish(self._trajectory_msg(traj))
         end = traj.sample(traj.duration)[0][self.core.arms.arm_q_idx]
         t_end = self.now() + traj.duration
-        stopped = "stopped"
 
-        def done():
+        def done() -> bool | None:  # False: cancelled, True: at the end, None: not yet
             if should_stop():
-                return stopped
+                return False
             q = self.q()
             reached = q is not None and np.max(np.abs(q[self.core.arms.arm_q_idx] - end)) < self.p(
                 "joint_tol"
@@ -463,7 +462,7 @@ class ExecutorNode(Node):
             raise ExecutorError(
                 f"the arms did not reach the end of a {traj.duration:.2f} s phase within {self.p('settle_s')} s"
             )
-        return got is True
+        return got
 
     def _trajectory_msg(self, traj) -> JointTrajectory:
         n = max(2, int(np.ceil(traj.duration * SEND_RATE)) + 1)

@@ -282,9 +282,7 @@ def with_noise(img: np.ndarray, rng: np.random.Generator | None, noise: float = 
         img += np.float32(0.5)
     else:
         img = img + np.float32(0.5)
-    return np.clip(img, 0, 255, out=img).astype(
-        np.uint8
-    )  # (in place: a 1080p clip into a new array is slower)
+    return np.clip(img, 0, 255, out=img).astype(np.uint8)  # (in place: faster on a 1080p image)
 
 
 @lru_cache(maxsize=4)
