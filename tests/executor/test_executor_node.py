@@ -301,3 +301,24 @@ def test_a_slow_sim_is_waited_for_on_its_clock_and_one_that_stops_ends_the_goal(
     assert "clock stood still" in result.message, result.message
     assert time.monotonic() - t0 < 60  # (clock_stall_s is 5 s)
     assert executor.proc.poll() is None
+
+
+@pytest.mark.parametrize(
+    "bad, why",
+    [
+        ("real_time_factor:=0.0", "real_time_factor (0.0) must be positive"),
+        ("rate:=-250.0", "must be positive"),
+        ("max_lag_s:=-1.0", "max_lag_s (-1.0) must be 0 or more"),
+    ],
+)
+def test_bad_sim_clock_parameters_stop_the_start_with_the_reason(bad, why, ros_domain):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = subprocess.run(
+        [str(Path(sys.executable).parent / "sim_node"), "--ros-args", "-p", "rgb_rate:=0.0", "-p", bad],
+        capture_output=True, text=True, timeout=120, env={**os.environ, **ros_domain},
+    )  # fmt: skip
+    assert out.returncode == 2 and why in out.stderr and "Traceback" not in out.stderr, out.stderr

@@ -34,6 +34,7 @@ The topics:
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
@@ -126,13 +127,15 @@ class SimNode(Node):
         self.pub_pose = self.create_publisher(PoseStamped, TRUTH_POSE, 10)
         self.pub_held = self.create_publisher(Bool, TRUTH_HELD, 10)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10)
-        rate, factor = float(g("rate")), float(g("real_time_factor"))
+        rate, factor, lag = float(g("rate")), float(g("real_time_factor")), float(g("max_lag_s"))
         if not (np.isfinite(rate) and rate > 0 and np.isfinite(factor) and factor > 0):
             raise ValueError(f"rate ({rate}) and real_time_factor ({factor}) must be positive")
+        if not (np.isfinite(lag) and lag >= 0):
+            raise ValueError(f"max_lag_s ({lag}) must be 0 or more")
         self.dt_ns, self.steps = int(round(1e9 / rate)), 0
         self.t0_ns = time.time_ns()  # the clock at step 0
         self.pace = factor * rate  # steps per wall second, at most
-        self.max_lag = max(1, int(float(g("max_lag_s")) * rate))  # [steps]
+        self.max_lag = max(1, int(lag * rate))  # [steps]
         self.wall0, self.steps0 = time.monotonic(), 0  # where the pace is counted from
         self.per_step = {  # publisher: its messages per step (its rate / rate; 0: never)
             self.publish_state: float(g("joint_state_rate")) / rate,
@@ -258,7 +261,12 @@ class SimNode(Node):
 
 def main(args=None):
     rclpy.init(args=args)
-    node = SimNode()
+    try:
+        node = SimNode()
+    except ValueError as e:  # a bad parameter: said, not a traceback
+        print(f"sim_node: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
+        raise SystemExit(2) from None
     try:
         rclpy.spin(node, executor=MultiThreadedExecutor(num_threads=2))  # steps; commands
     except (KeyboardInterrupt, ExternalShutdownException):
