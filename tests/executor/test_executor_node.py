@@ -322,3 +322,62 @@ def test_bad_sim_clock_parameters_stop_the_start_with_the_reason(bad, why, ros_d
         capture_output=True, text=True, timeout=120, env={**os.environ, **ros_domain},
     )  # fmt: skip
     assert out.returncode == 2 and why in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize(
+    "bad, why",
+    [
+        ("clock_stall_s:=.nan", "clock_stall_s=nan: a finite float is expected"),
+        ("clock_stall_s:=-1.0", "clock_stall_s=-1.0 must be positive"),
+        ("settle_s:=-0.5", "settle_s=-0.5 must be 0 or more"),
+        ("image_wait_s:=soon", "image_wait_s='soon': a finite float is expected"),
+        ("holder:=left", "holder and pusher must be right and left, one each"),
+        ("tag_family:=36h12", "tag_family='36h12' is none of"),
+        ("max_replans:=-1", "max_replans and max_corrections must be 0 or more"),
+    ],
+)
+def test_bad_executor_parameters_stop_the_start_with_the_reason(bad, why, ros_domain):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = subprocess.run(
+        [str(Path(sys.executable).parent / "executor_node"), "--ros-args", "-p", bad],
+        capture_output=True, text=True, timeout=120, env=ros_domain,
+    )  # fmt: skip
+    assert out.returncode == 2 and why in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_bad_executor_parameter_changes_are_refused_and_the_node_keeps_its_values(
+    launch_node, call, ros_client_node
+):
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rclpy.parameter import Parameter
+
+    from dmg_msgs.action import ExecutePlan as Action
+
+    node = launch_node(["executor_node", "--ros-args", "-p", "clock_stall_s:=5"])  # an int for a float: fine
+    assert ActionClient(ros_client_node, Action, ACTION).wait_for_server(timeout_sec=60)
+
+    def set_param(name: str, value):
+        request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        return call(SetParameters, "/dmg_executor/set_parameters", request).results[0]
+
+    for name, value, why in [
+        ("clock_stall_s", float("nan"), "a finite float is expected"),
+        ("replan_tol_m", 0.0, "replan_tol_m must be positive"),
+        ("holder", "left", "read only"),
+        ("rgb_topic", "/elsewhere", "read only"),
+    ]:
+        refused = set_param(name, value)
+        assert not refused.successful and why in refused.reason, (name, refused.reason)
+    assert set_param("clock_stall_s", 2.5).successful
+    got = call(
+        GetParameters,
+        "/dmg_executor/get_parameters",
+        GetParameters.Request(names=["clock_stall_s", "holder"]),
+    ).values
+    assert got[0].type == ParameterType.PARAMETER_DOUBLE and got[0].double_value == 2.5
+    assert got[1].string_value == "right"
+    assert node.proc.poll() is None

@@ -31,6 +31,9 @@ so that phases, gripper moves and image waits take the robot's time, however slo
 runs the sim. A clock that stands still for `clock_stall_s` wall seconds (no sim) ends the goal
 with an error. A colour image counts as taken after the arms came to rest by its stamp.
 
+Parameters are checked at the start (a bad one stops it with the reason and exit code 2) and on
+every change (refused with the reason; the topics, services and arms are read only).
+
 Feedback comes at every phase and after every measurement ("measure"). Cancel stops both arms where
 they are (an empty trajectory: the controllers hold) and reports what was done. A second goal while
 one runs is aborted with a message saying so.
@@ -38,6 +41,7 @@ one runs is aborted with a message saying so.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -47,6 +51,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -60,6 +65,7 @@ from dmg_executor.conversions import grasp_from_msg, grasp_to_msg, motions_from_
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import Executor, PhasePlan
 from dmg_executor.feedback import LoopSettings, MotionReport, TagGrasp, run_closed_loop, view_in_object_frame
+from dmg_executor.tag import FAMILIES
 from dmg_msgs.action import ExecutePlan
 from dmg_msgs.srv import ManageGraphs, PlanInHand
 from dmg_perception.camera import Camera
@@ -74,29 +80,83 @@ GRIPPER_TOPIC = "/yumi_gripper_{s}_controller/joint_trajectory"
 SEND_RATE = 50.0  # trajectory points per second sent to the controller
 
 
+DEFAULTS = {
+    "holder": "right", "pusher": "left", "planner_graphs_service": "/dmg_planner/manage_graphs",
+    "grasp_tol_m": 0.005, "grasp_tol_deg": 5.0, "success_err_p_m": 0.01, "success_err_o_pct": 10.0,
+    "joint_tol": 0.02, "settle_s": 3.0, "joint_state_wait_s": 10.0, "clock_stall_s": 5.0,
+    "closed_loop": True, "tag_id": 0, "tag_size": 0.03, "tag_family": "36h11",
+    "rgb_topic": "/kinect/rgb/image_raw", "rgb_info_topic": "/kinect/rgb/camera_info",
+    "image_wait_s": 3.0, "plan_service": "/dmg_planner/plan", "replan_timeout_s": 20.0,
+    "replan_tol_m": LoopSettings.replan_tol_m, "replan_tol_pct": LoopSettings.replan_tol_pct,
+    "goal_tol_m": LoopSettings.goal_tol_m, "goal_tol_pct": LoopSettings.goal_tol_pct,
+    "max_replans": LoopSettings.max_replans, "max_corrections": LoopSettings.max_corrections,
+    "outlier_m": LoopSettings.outlier_m, "sense_tries": LoopSettings.sense_tries,
+    "agree_m": LoopSettings.agree_m, "keep_depth_m": LoopSettings.keep_depth_m,
+    "keep_line_m": LoopSettings.keep_line_m, "short_plan": LoopSettings.short_plan,
+    "park_turn": LoopSettings.park_turn,
+    "update_from_views": False, "view_topic": "/perception/completed_cloud", "view_wait_s": 5.0,
+}  # fmt: skip
+LOOP = (  # the parameters that are feedback.LoopSettings' (it checks them)
+    "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
+    "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "keep_line_m", "short_plan", "park_turn",
+)  # fmt: skip
+# read once, at the start (the executor's arms, the subscriptions and clients)
+READ_ONLY = {
+    "holder", "pusher", "planner_graphs_service", "rgb_topic", "rgb_info_topic", "plan_service",
+    "update_from_views", "view_topic",
+}  # fmt: skip
+# times [s] and tolerances that must be positive (finite); settle_s may be 0
+POSITIVE = (
+    "grasp_tol_m", "grasp_tol_deg", "success_err_p_m", "success_err_o_pct", "joint_tol", "joint_state_wait_s",
+    "clock_stall_s", "tag_size", "image_wait_s", "replan_timeout_s", "view_wait_s",
+)  # fmt: skip
+
+
+def check_parameters(values: dict) -> LoopSettings:
+    """The closed loop's settings from the node's parameters, every one checked first: ValueError
+    naming the first that has the wrong type or is out of range (a NaN clock_stall_s would never end
+    a stalled goal, a negative one would end every wait at once)."""
+    for k, default in DEFAULTS.items():
+        v = values[k]
+        if isinstance(default, bool | str):
+            ok = type(v) is type(default)
+        elif isinstance(default, int):
+            ok = isinstance(v, int) and not isinstance(v, bool)
+        else:
+            ok = isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
+        if not ok:
+            raise ValueError(f"{k}={v!r}: a finite {type(default).__name__} is expected")
+    for k in POSITIVE:
+        if not values[k] > 0:
+            raise ValueError(f"{k}={values[k]!r} must be positive")
+    if values["settle_s"] < 0:
+        raise ValueError(f"settle_s={values['settle_s']!r} must be 0 or more")
+    if values["tag_id"] < 0:
+        raise ValueError(f"tag_id={values['tag_id']!r} must be 0 or more")
+    if values["tag_family"] not in FAMILIES:
+        raise ValueError(f"tag_family={values['tag_family']!r} is none of {', '.join(FAMILIES)}")
+    sides = (values["holder"], values["pusher"])
+    if not set(sides) <= set(yd.SIDES) or sides[0] == sides[1]:
+        raise ValueError(f"holder and pusher must be {' and '.join(yd.SIDES)}, one each; got {sides}")
+    try:
+        return LoopSettings(**{k: values[k] for k in LOOP})
+    except ExecutorError as e:
+        raise ValueError(str(e)) from None
+
+
 class ExecutorNode(Node):
     """Executes plans of in-hand motions with both arms."""
 
     def __init__(self, **node_kwargs):
         super().__init__("dmg_executor", **node_kwargs)  # (node_kwargs: e.g. a test's context)
-        for k, v in {
-            "holder": "right", "pusher": "left", "planner_graphs_service": "/dmg_planner/manage_graphs",
-            "grasp_tol_m": 0.005, "grasp_tol_deg": 5.0, "success_err_p_m": 0.01, "success_err_o_pct": 10.0,
-            "joint_tol": 0.02, "settle_s": 3.0, "joint_state_wait_s": 10.0, "clock_stall_s": 5.0,
-            "closed_loop": True, "tag_id": 0, "tag_size": 0.03, "tag_family": "36h11",
-            "rgb_topic": "/kinect/rgb/image_raw", "rgb_info_topic": "/kinect/rgb/camera_info",
-            "image_wait_s": 3.0, "plan_service": "/dmg_planner/plan", "replan_timeout_s": 20.0,
-            "replan_tol_m": LoopSettings.replan_tol_m, "replan_tol_pct": LoopSettings.replan_tol_pct,
-            "goal_tol_m": LoopSettings.goal_tol_m, "goal_tol_pct": LoopSettings.goal_tol_pct,
-            "max_replans": LoopSettings.max_replans, "max_corrections": LoopSettings.max_corrections,
-            "outlier_m": LoopSettings.outlier_m, "sense_tries": LoopSettings.sense_tries,
-            "agree_m": LoopSettings.agree_m, "keep_depth_m": LoopSettings.keep_depth_m,
-            "keep_line_m": LoopSettings.keep_line_m, "short_plan": LoopSettings.short_plan,
-            "park_turn": LoopSettings.park_turn,
-            "update_from_views": False, "view_topic": "/perception/completed_cloud", "view_wait_s": 5.0,
-        }.items():  # fmt: skip
-            self.declare_parameter(k, v)
+        any_type = ParameterDescriptor(
+            dynamic_typing=True
+        )  # 5 for 5.0: check_parameters says what is allowed
+        for k, v in DEFAULTS.items():
+            self.declare_parameter(k, v, any_type)
         self.p = lambda k: self.get_parameter(k).value  # noqa: E731
+        check_parameters({k: self.p(k) for k in DEFAULTS})  # ValueError: main() says why
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.core = Executor.from_config(holder=self.p("holder"), pusher=self.p("pusher"))
         self._fk_data = self.core.arms.model.createData()
         self.arm_names = [n for s in yd.SIDES for n in yd.ARM_JOINTS[s]]
@@ -133,6 +193,20 @@ class ExecutorNode(Node):
             self, ExecutePlan, "~/execute", execute_callback=self.execute, goal_callback=lambda g: GoalResponse.ACCEPT,
             cancel_callback=lambda h: CancelResponse.ACCEPT, callback_group=actions,
         )  # fmt: skip
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        """Refuse a change check_parameters would refuse, and changes of the read-only parameters."""
+        changed = {p.name: p.value for p in parameters}
+        fixed = sorted(set(changed) & READ_ONLY)
+        if fixed:
+            return SetParametersResult(
+                successful=False, reason=f"parameter(s) {fixed} are read only once the node runs"
+            )
+        try:
+            check_parameters({k: self.p(k) for k in DEFAULTS} | changed)
+        except ValueError as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        return SetParametersResult(successful=True)
 
     # ---------- state ----------
 
@@ -279,10 +353,7 @@ class ExecutorNode(Node):
             return self._measure(eye)
 
         self.views_sent = 0
-        settings = LoopSettings(**{k: self.p(k) for k in (
-            "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
-            "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "keep_line_m", "short_plan", "park_turn",
-        )})  # fmt: skip
+        settings = check_parameters({k: self.p(k) for k in DEFAULTS})
         loop = run_closed_loop(
             self.core, _RosRobot(self), motions, Gi, Gd, cloud, sense,
             lambda G, D: self._replan(goal, G, D), settings, on_phase, on_motion,
@@ -512,7 +583,12 @@ def _duration(t: float) -> Duration:
 
 def main(args=None):
     rclpy.init(args=args)
-    node = ExecutorNode()
+    try:
+        node = ExecutorNode()
+    except ValueError as e:  # a bad parameter: said, not a traceback
+        print(f"executor_node: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
+        raise SystemExit(2) from None
     executor = MultiThreadedExecutor(num_threads=4)
     try:
         rclpy.spin(node, executor=executor)
