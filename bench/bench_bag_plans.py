@@ -116,6 +116,14 @@ class Perception:
         return float(np.linalg.norm(pads[1].tip - pads[0].tip))
 
     def __call__(self, image, js, info):
+        got, why = self.inputs(image, js, info)
+        if got is None:
+            return None, why
+        Pv, pads, seen = got
+        return self.completer.complete(Pv, self.object_class, pads=pads, free=seen), None
+
+    def inputs(self, image, js, info):
+        """((Pv, pads, free space) completion gets from one frame, None) or (None, why there is no Pv)."""
         robot = self.robot
         camera = Camera.from_k(info.width, info.height, list(info.k))
         if self.self_filter is None or self.self_filter.camera != camera:
@@ -138,7 +146,7 @@ class Perception:
                 depth_to_meters(raw, encoding), camera, np.linalg.inv(world_T_gripper) @ world_T_camera
             )
         pads = None if self.no_contacts else robot.finger_pads(q)
-        return self.completer.complete(Pv, self.object_class, pads=pads, free=seen), None
+        return (Pv, pads, seen), None
 
 
 @dataclasses.dataclass

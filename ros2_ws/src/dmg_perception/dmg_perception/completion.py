@@ -83,7 +83,10 @@ class CompletionSettings:
     mls_upsample: float = 0.5  # ... points added at this share of Pv's spacing around each (0: none)
     mls_decoded: int = 0  # neighbours of a moving least squares fit of Pr too (below 12: Pr as decoded)
     contact_weight: float = 1.0  # weight of the finger pads' contact patch C in (2) and (1) (0: unused)
-    contact_radius: float = 0.004  # radius of C around each fingertip [m] (0: no patch, in (1) nor in Po)
+    # radius of C around each fingertip [m] (0: no patch, in (1) nor in Po): 7 mm, where a can of 27 mm
+    # radius lies 0.9 mm off the pad plane; 4 mm left the handle beside the fingers unknown and the
+    # demo's slide unplanned on 8 of 40 frames of a recording (docs/BENCHMARKS.md, "Perception to plan")
+    contact_radius: float = 0.007
     finger_margin: float = 0.002  # with the pads: Pv points deeper than this inside a finger are dropped
     # with the pads: Pv mirrored about the grasp, where within this of dec(z*), and the decoded points
     # within this of the mirrored side give way to it

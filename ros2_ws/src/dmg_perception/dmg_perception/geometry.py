@@ -158,7 +158,8 @@ def outward_normals(P: np.ndarray, k: int = 16, reach: float | None = None) -> n
     # the mean of the subsample points within reach, at up to 2000 anchors of P (it changes slowly
     # along the surface), each point taking its nearest anchor's
     A = P[rng.permutation(len(P))[: min(len(P), 2000)]]
-    near = (((A[:, None, :] - S[None]) ** 2).sum(-1) < reach**2).astype(float)
+    d2 = (A * A).sum(1)[:, None] + (S * S).sum(1)[None] - 2.0 * (A @ S.T)  # squared distances
+    near = (d2 < reach**2).astype(float)
     count = near.sum(1, keepdims=True)
     at_anchor = np.where(count > 0, near @ S / np.maximum(count, 1), P.mean(axis=0))
     centres = at_anchor[cKDTree(A).query(P, k=1)[1]]

@@ -35,6 +35,17 @@ class PriorConfig:
     patch: float = 0.05  # half side of the (u, v) patch, in network units
 
 
+def split_linear(layer: nn.Linear, *parts: torch.Tensor) -> torch.Tensor:
+    """layer(torch.cat(parts, -1)) with the parts broadcast against each other, without building the
+    concatenation: each part times its own columns of the weight, the sums broadcast. A part shared
+    by many rows (the global feature, the code) is multiplied once, not once per row."""
+    out, start = layer.bias, 0
+    for x in parts:
+        out = out + x @ layer.weight[:, start : start + x.shape[-1]].T
+        start += x.shape[-1]
+    return out
+
+
 def shared_mlp(sizes: list[int], last_relu: bool = True) -> nn.Sequential:
     """Per-point linear layers with ReLU between them."""
     layers: list[nn.Module] = []
@@ -56,8 +67,9 @@ class PointNetEncoder(nn.Module):
 
     def forward(self, P: torch.Tensor, onehot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         f = self.mlp1(P)
-        g = f.max(dim=1, keepdim=True).values.expand_as(f)
-        h = self.mlp2(torch.cat([f, g], dim=-1)).max(dim=1).values
+        g = f.max(dim=1, keepdim=True).values
+        # mlp2's first layer on [f, g] per point, with g's share (the same for every point) once
+        h = self.mlp2[1:](split_linear(self.mlp2[0], f, g)).max(dim=1).values
         mu, logvar = self.head(torch.cat([h, onehot], dim=-1)).chunk(2, dim=-1)
         return mu, logvar.clamp(-12, 6)
 
@@ -79,16 +91,9 @@ class FoldingDecoder(nn.Module):
         code = torch.cat([z, onehot], dim=-1)
         B, M, K = z.shape[0], self.cfg.n_coarse, uv.shape[0]
         coarse = self.coarse(code).view(B, M, 3)
-        c = coarse.unsqueeze(2).expand(B, M, K, 3)
-        feats = torch.cat(
-            [
-                code[:, None, None, :].expand(B, M, K, code.shape[-1]),
-                c,
-                (uv * self.cfg.patch)[None, None].expand(B, M, K, 2),
-            ],
-            dim=-1,
-        )
-        fine = c + self.fold(feats)
+        # the fold's first layer on [code, coarse point, uv] for every fine point, each share once
+        h = split_linear(self.fold[0], code[:, None, None], coarse[:, :, None], (uv * self.cfg.patch)[None, None])
+        fine = coarse.unsqueeze(2) + self.fold[1:](h)
         return coarse, fine.reshape(B, M * K, 3)
 
 
