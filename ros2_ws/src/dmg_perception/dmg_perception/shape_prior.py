@@ -92,7 +92,9 @@ class FoldingDecoder(nn.Module):
         B, M, K = z.shape[0], self.cfg.n_coarse, uv.shape[0]
         coarse = self.coarse(code).view(B, M, 3)
         # the fold's first layer on [code, coarse point, uv] for every fine point, each share once
-        h = split_linear(self.fold[0], code[:, None, None], coarse[:, :, None], (uv * self.cfg.patch)[None, None])
+        h = split_linear(
+            self.fold[0], code[:, None, None], coarse[:, :, None], (uv * self.cfg.patch)[None, None]
+        )
         fine = coarse.unsqueeze(2) + self.fold[1:](h)
         return coarse, fine.reshape(B, M * K, 3)
 
