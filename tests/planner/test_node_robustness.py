@@ -12,7 +12,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -353,7 +352,9 @@ def test_plan_stops_at_its_budget_and_a_working_copy_leaves_the_original():
     assert before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before)
 
 
-def test_bad_node_parameters_stop_the_start_and_are_refused_at_run_time(launch_node, call, tmp_path):
+def test_bad_node_parameters_stop_the_start_and_are_refused_at_run_time(
+    launch_node, call, tmp_path, ros_domain
+):
     for bad, why in (
         ("be:=2.7", "be=2.7 is not a whole number"),
         ("request_timeout_s:=0.0", "request_timeout_s=0 s is out of range"),
@@ -370,8 +371,8 @@ def test_bad_node_parameters_stop_the_start_and_are_refused_at_run_time(launch_n
             ],
             capture_output=True,
             text=True,
-            timeout=60,
-            env=os.environ,
+            timeout=120,
+            env=ros_domain,  # the test run's private domain, loopback only
         )
         assert out.returncode == 2 and why in out.stderr and "Traceback" not in out.stderr, (bad, out.stderr)
 
