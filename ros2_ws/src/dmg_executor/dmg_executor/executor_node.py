@@ -190,7 +190,7 @@ class ExecutorNode(Node):
             )
         self.pub_tag = self.create_publisher(PoseStamped, "~/tag_pose", 10)
         self.server = ActionServer(
-            self, ExecutePlan, "~/execute", execute_callback=self.execute, goal_callback=lambda g: GoalResponse.ACCEPT,
+            self, ExecutePlan, "~/execute", execute_callback=self.execute, goal_callback=self.on_goal,
             cancel_callback=lambda h: CancelResponse.ACCEPT, callback_group=actions,
         )  # fmt: skip
 
@@ -316,6 +316,11 @@ class ExecutorNode(Node):
 
     # ---------- the action ----------
 
+    def on_goal(self, goal) -> GoalResponse:
+        """Every goal is accepted (execute() checks it and says why it cannot run); logged."""
+        self.get_logger().info(f"goal received: {len(goal.motions)} motions on {goal.object_id!r}")
+        return GoalResponse.ACCEPT
+
     def execute(self, handle):
         """Check the goal, plan every push, run the phases; the result says what was done."""
         result = ExecutePlan.Result()
@@ -324,13 +329,14 @@ class ExecutorNode(Node):
             handle.abort()
             return result
         try:
-            return self._execute(handle, result)
+            result = self._execute(handle, result)
         except (ExecutorError, PlannerError, ValueError) as e:
             result.success, result.message = False, str(e)
             handle.abort()
-            return result
         finally:
             self._busy.release()
+        self.get_logger().info(f"goal done: success {result.success}: {result.message}")
+        return result
 
     def _execute(self, handle, result):
         goal = handle.request
