@@ -52,8 +52,8 @@ class LoopSettings:
     replan_tol_pct: float = 1.0  # ... or this far in orientation
     goal_tol_m: float = 0.002  # a corrective plan at the end while the grasp is this far off Gd ...
     goal_tol_pct: float = 1.5  # ... or this far in orientation
-    max_replans: int = 3
-    max_corrections: int = 2
+    max_replans: int = 5  # (3 before: 23 of 40 recorded frames reached the goal, 29 with 5 and 3)
+    max_corrections: int = 3
     # a measurement this far (err_p) off the motion's planned grasp is not believed ...
     outlier_m: float = 0.02
     sense_tries: int = 3  # ... and the tag is looked at again, at most this many times in all
