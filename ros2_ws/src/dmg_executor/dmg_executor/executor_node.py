@@ -80,6 +80,10 @@ GRIPPER_TOPIC = "/yumi_gripper_{s}_controller/joint_trajectory"
 SEND_RATE = 50.0  # trajectory points per second sent to the controller
 
 
+LOOP = (  # the parameters that are feedback.LoopSettings' (defaults its own; it checks them)
+    "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
+    "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "keep_line_m", "short_plan", "park_turn",
+)  # fmt: skip
 DEFAULTS = {
     "holder": "right", "pusher": "left", "planner_graphs_service": "/dmg_planner/manage_graphs",
     "grasp_tol_m": 0.005, "grasp_tol_deg": 5.0, "success_err_p_m": 0.01, "success_err_o_pct": 10.0,
@@ -87,19 +91,9 @@ DEFAULTS = {
     "closed_loop": True, "tag_id": 0, "tag_size": 0.03, "tag_family": "36h11",
     "rgb_topic": "/kinect/rgb/image_raw", "rgb_info_topic": "/kinect/rgb/camera_info",
     "image_wait_s": 3.0, "plan_service": "/dmg_planner/plan", "replan_timeout_s": 20.0,
-    "replan_tol_m": LoopSettings.replan_tol_m, "replan_tol_pct": LoopSettings.replan_tol_pct,
-    "goal_tol_m": LoopSettings.goal_tol_m, "goal_tol_pct": LoopSettings.goal_tol_pct,
-    "max_replans": LoopSettings.max_replans, "max_corrections": LoopSettings.max_corrections,
-    "outlier_m": LoopSettings.outlier_m, "sense_tries": LoopSettings.sense_tries,
-    "agree_m": LoopSettings.agree_m, "keep_depth_m": LoopSettings.keep_depth_m,
-    "keep_line_m": LoopSettings.keep_line_m, "short_plan": LoopSettings.short_plan,
-    "park_turn": LoopSettings.park_turn,
+    **{k: getattr(LoopSettings, k) for k in LOOP},
     "update_from_views": False, "view_topic": "/perception/completed_cloud", "view_wait_s": 5.0,
 }  # fmt: skip
-LOOP = (  # the parameters that are feedback.LoopSettings' (it checks them)
-    "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
-    "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "keep_line_m", "short_plan", "park_turn",
-)  # fmt: skip
 # read once, at the start (the executor's arms, the subscriptions and clients)
 READ_ONLY = {
     "holder", "pusher", "planner_graphs_service", "rgb_topic", "rgb_info_topic", "plan_service",

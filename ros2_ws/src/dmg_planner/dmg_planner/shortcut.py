@@ -240,10 +240,8 @@ def pad_room(dmg: OnlineDMG, pp: int, t: np.ndarray) -> bool:
     """gripper.pad_fits at push point pp with the pad laid for the translation t (pad_normal); where
     the pad lies on the cloud's own normal (a flat face) the answer depends on pp alone and is kept
     with the graph's memo, for the next requests and the working copies."""
-    n = pad_normal(dmg.cloud, pp, t)
-    if dmg.cloud.f[pp] >= PAD_FLAT_MIN_F:
-        return dmg.memoized(("pad_fits", pp), lambda: pad_fits(dmg.cloud, pp, n))
-    return pad_fits(dmg.cloud, pp, n)
+    fits = lambda: pad_fits(dmg.cloud, pp, pad_normal(dmg.cloud, pp, t))  # noqa: E731
+    return dmg.memoized(("pad_fits", pp), fits) if dmg.cloud.f[pp] >= PAD_FLAT_MIN_F else fits()
 
 
 def _bins(a: np.ndarray, r: np.ndarray, Z: np.ndarray, step: float, n: int) -> np.ndarray:
