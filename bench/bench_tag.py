@@ -4,7 +4,7 @@ The YuMi at sim.HOLD_ARMS holds the gelatin box across its 30 mm (tag 36h11:0, 3
 face, 1.3 m from the Kinect colour camera); N random moves of the box in the grip (+-5 mm in H's
 x-z, +-5 deg about the grasp line), each rendered with image noise (2 grey levels) and optional blur.
 
-    nice .venv/bin/python bench/bench_tag.py --poses 20 [--blur 0.7]
+    nice .venv/bin/python bench/bench_tag.py --poses 20 [--blur 1.0]
 """
 
 import argparse
@@ -59,7 +59,7 @@ for scale in (1.0, 0.5):
     )
 
 camera = color_camera()
-refines = ("subpix", "apriltag", "edges")
+refines = ("subpix", "apriltag", "edges", "photometric")
 anchors = {
     r: anchor(
         detect_tags(render(H_T_MESH, camera, 0), camera, size=SIZE, refine=r)[0].camera_T_tag,

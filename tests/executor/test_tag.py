@@ -22,6 +22,7 @@ from dmg_executor.tag import (
     grasp_from_corners,
     grasp_from_tag,
     refine_edges,
+    refine_photometric,
     tag_corners,
     tag_pose,
 )
@@ -75,6 +76,44 @@ def test_detected_corners_follow_the_printed_tag(scene):
     rough = detect_tags(image, cam, size=SIZE, refine="none")[0].corners  # OpenCV's quad: ~0.5 px off
     refined = refine_edges(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), rough, 8)
     assert np.abs(refined - truth).max() < np.abs(rough - truth).max() / 3
+
+
+@pytest.mark.parametrize("motion", [(0.0, 0.0, 0.0), (0.004, -0.003, 4.0), (-0.002, 0.004, -3.0)])
+def test_a_blurred_tag_is_posed_within_a_millimetre_and_half_a_degree(scene, motion):
+    """With 1 px of Gaussian blur and noise the pose from the default corners (refine_photometric:
+    the tag's bitmap fitted to the grey levels) is within 1 mm and 0.5 degrees of the truth, and the
+    fitted blur is the one rendered. Planted bug caught: the edge profiles alone (refine="edges",
+    3 to 4 mm off in depth here, and one of these poses flipped by IPPE's ambiguity)."""
+    cam, vx, vz, deg = scene["camera"], *motion
+    H_T_mesh = planar_motion(vx, vz, np.radians(deg)) @ H_T_MESH
+    tag = Tag(0, SIZE, scene["mesh_T_tag"])
+    objects = [(scene["mesh"], scene["world_T_H"] @ H_T_mesh, tag)]
+    image = render_rgb(
+        cam,
+        np.linalg.inv(scene["world_T_cam"]),
+        scene["shapes"],
+        objects,
+        rng=np.random.default_rng(3),
+        blur=1.0,
+    )
+    truth = np.linalg.inv(scene["world_T_cam"]) @ scene["world_T_H"] @ H_T_mesh @ tag.mesh_T_tag
+    T = find_tag(image, cam, 0, size=SIZE).camera_T_tag
+    assert 1000 * np.linalg.norm(T[:3, 3] - truth[:3, 3]) < 1.0  # [mm]
+    dR = T[:3, :3].T @ truth[:3, :3]
+    assert np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))) < 0.5
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    start = detect_tags(image, cam, size=SIZE, refine="edges")[0].corners
+    _, blur = refine_photometric(gray, start, tag.bitmap())
+    assert abs(blur - 1.0) < 0.1  # [px]
+
+
+def test_the_photometric_fit_gives_up_rather_than_wander():
+    """A patch with no tag in it (uniform grey) leaves the starting corners as they were, blur NaN."""
+    gray = np.full((120, 120), 128, np.uint8)
+    start = np.array([[40.0, 40.0], [80.0, 40.0], [80.0, 80.0], [40.0, 80.0]])
+    corners, blur = refine_photometric(gray, start, Tag(0, SIZE).bitmap())
+    np.testing.assert_array_equal(corners, start)
+    assert np.isnan(blur)
 
 
 def test_a_small_tag_far_away_is_found(scene):

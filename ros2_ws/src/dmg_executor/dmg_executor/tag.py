@@ -19,9 +19,12 @@ Corner refinement (`refine`; measured on images rendered by dmg_executor.rgb at 
 off (its window takes in the data bits and the white border's outer edge) and "apriltag" (the
 AprilTag 3 quad fit, which returns corners in AprilTag's pixel convention, +0.5 px, corrected here:
 APRILTAG_OFFSET) 0.15 to 0.2 px, at ~0.5 to 1 s per image, and it sometimes finds no tag; a tag that
-small needs ~0.05 px corners for a degree (its tilt is weakly observed). The default, "edges",
-takes OpenCV's quad unrefined and fits a line to each edge of the black square from intensity
-profiles across it (`refine_edges`, the idea of AprilTag 3's edge refinement): ~0.02 px, a few ms.
+small needs ~0.05 px corners for a degree (its tilt is weakly observed). "edges" takes OpenCV's
+quad unrefined and fits a line to each edge of the black square from intensity profiles across it
+(`refine_edges`, the idea of AprilTag 3's edge refinement): ~0.02 px sharp, a few ms, but 0.1 px
+off under 1 px of blur (its short profiles meet the data bits). The default, "photometric", starts
+there and fits the tag's own bitmap, blurred, to the grey levels (`refine_photometric`): ~0.015 px
+under that blur, a few tens of ms.
 
 The measured grasp: the object frame O is the holding tcp at the initial grasp (DESIGN.md). The tag
 is glued to the object, so its pose in O is constant: H0_T_tag, measured once at the start
@@ -54,6 +57,7 @@ __all__ = [
     "grasp_from_corners",
     "grasp_from_tag",
     "refine_edges",
+    "refine_photometric",
     "tag_corners",
     "tag_pose",
 ]
@@ -67,17 +71,26 @@ FAMILIES = {
 }
 # Corner refinement -> OpenCV's method; "edges" is OpenCV's quad (no refinement) then `refine_edges`.
 REFINEMENTS = {
+    "photometric": cv2.aruco.CORNER_REFINE_NONE,
     "edges": cv2.aruco.CORNER_REFINE_NONE,
     "none": cv2.aruco.CORNER_REFINE_NONE,
     "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
     "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
     "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
 }
-DEFAULT_REFINE = "edges"
+DEFAULT_REFINE = "photometric"
 # OpenCV's APRILTAG refinement returns corners in the AprilTag library's convention, pixel centres at
 # +0.5 (AprilRobotics/apriltag#121; measured here: +0.42 px in u and v); moved back to OpenCV's.
 APRILTAG_OFFSET = 0.5
 EDGE_ITERATIONS, EDGE_TOLERANCE = 20, 0.002  # [px] refine_edges stops when no corner moves more
+# refine_photometric: the residual above which a pixel counts as not the tag's (Huber's scale) and
+# the least paper-ink contrast it accepts [grey levels]; how far beyond the white border it takes
+# pixels [cells]; the most it may move a corner from refine_edges', and the corner step that ends it
+# [px]; its iterations; the geometry's difference step; its sub-pixel offsets (2 x 2) [px].
+PHOTO_F_SCALE, PHOTO_REACH, PHOTO_MAX_MOVE, PHOTO_CONTRAST = 12.0, 0.5, 1.5, 10.0
+PHOTO_TOLERANCE, PHOTO_ITERATIONS, PHOTO_STEP = 1e-3, 30, 1e-4
+PHOTO_BLURS = (0.1, 0.5, 0.9, 1.3, 1.7)  # [px] the blurs the fit may start from (the best of them)
+PHOTO_SUBPIXELS = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]])
 ENCODINGS = ("rgb8", "bgr8", "mono8")
 # The smallest tag looked for: its black square's side in the image [px]. OpenCV's default minimum is
 # relative (a perimeter of 3 % of the image's larger side: 14.4 px a side at 1920 x 1080), which drops
@@ -295,6 +308,152 @@ def refine_edges(gray: np.ndarray, corners: np.ndarray, cells: int) -> np.ndarra
     return c
 
 
+def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """3x3 H, dst ~ H src, from four point pairs, in float64 (cv2's takes float32: 1e-4 px at 1000 px)."""
+    A = np.zeros((8, 8))
+    for k, ((x, y), (u, v)) in enumerate(zip(src, dst, strict=True)):
+        A[2 * k] = [x, y, 1, 0, 0, 0, -u * x, -u * y]
+        A[2 * k + 1] = [0, 0, 0, x, y, 1, -v * x, -v * y]
+    return np.r_[np.linalg.solve(A, np.asarray(dst, float).ravel()), 1.0].reshape(3, 3)
+
+
+def refine_photometric(
+    gray: np.ndarray, corners: np.ndarray, bitmap: np.ndarray, reach: float = PHOTO_REACH
+) -> tuple[np.ndarray, float]:
+    """Corners (4, 2) [px] and blur [px] of the printed tag fitted to the image's grey levels.
+
+    The model is the tag as printed, its known bitmap (black square, data bits and white border),
+    seen through the homography of its four corners and blurred by a Gaussian of unknown width
+    (optics, motion, demosaicing) on top of each pixel's area (2 x 2 sub-pixels, each a Gaussian
+    of a half pixel's box). Near a point of the tag, the blur is a Gaussian in the tag's grid of
+    cells too, whose widths along the grid's two axes make the blurred bitmap a sum over cells of
+    products of two normal CDF differences. The fit's unknowns are the 8 corner coordinates, the
+    blur and the grey levels of ink, paper and the surface beyond the border; Levenberg-Marquardt with Huber's loss (against pixels that are not
+    the tag's: a finger, a glint) from `corners`, the best of a few blurs and the levels fitting them.
+
+    Unlike an edge profile, every bit's edge takes part, the blur is modelled rather than assumed
+    symmetric within a small window next to the data bits, and pixel phase does not bias it; on
+    the rendered 25 px tag at 1.3 m with 1 px of blur it takes the corners from ~0.12 px
+    (`refine_edges`) to ~0.015 px (bench/bench_tag.py).
+
+    Args:
+        gray: the grey image, uint8 or float.
+        corners: (4, 2) starting corners of the black square in OpenCV's order (refine_edges').
+        bitmap: the tag's (cells, cells) reflectance with its white border (Tag.bitmap()).
+        reach: how far beyond the white border pixels are fitted [cells].
+
+    Returns:
+        (corners (4, 2), blur sigma [px]); `corners` unchanged and NaN blur where the fit fails,
+        finds the paper less than PHOTO_CONTRAST grey levels brighter than the ink, or moves a
+        corner by more than PHOTO_MAX_MOVE px.
+    """
+    from scipy.special import ndtr
+
+    g = np.asarray(gray, np.float64)
+    c0 = np.asarray(corners, float).reshape(4, 2)
+    n = bitmap.shape[0]
+    level_map = np.full((n + 2, n + 2), 2)  # 0 ink, 1 paper, 2 the surface beyond the border
+    level_map[1:-1, 1:-1] = bitmap > 0.5
+    classes = [(level_map == k).astype(float) for k in range(3)]
+    edges = np.arange(-1.0, n + 2.0)  # cell j of level_map spans edges[j] .. edges[j + 1]
+    edges[0], edges[-1] = -1e6, 1e6  # the surface around the tag runs on
+    grid = np.array([[1, 1], [n - 1, 1], [n - 1, n - 1], [1, n - 1]], float)  # black corners [cells]
+    if not np.isfinite(c0).all():
+        return c0, float("nan")
+    ring = np.array([[-reach, -reach], [n + reach, -reach], [n + reach, n + reach], [-reach, n + reach]])
+    box = _homography(grid, c0) @ np.c_[ring, np.ones(4)].T
+    box = box[:2] / box[2]
+    lo = np.maximum(np.floor(box.min(axis=1)).astype(int) - 1, 0)
+    hi = np.minimum(np.ceil(box.max(axis=1)).astype(int) + 2, [g.shape[1], g.shape[0]])
+    if np.any(hi - lo < 4):
+        return c0, float("nan")
+    u, v = np.meshgrid(np.arange(lo[0], hi[0]), np.arange(lo[1], hi[1]))
+    pix = np.c_[u.ravel(), v.ravel()].astype(float)
+
+    def to_grid(c, p):  # grid coordinates (N, 2) of pixels p and the Jacobian d grid / d pixel
+        H = _homography(c, grid)
+        h = p @ H[:, :2].T + H[:, 2]
+        xy = h[:, :2] / h[:, 2:]
+        return xy, (H[None, :2, :2] - xy[:, :, None] * H[None, 2:, :2]) / h[:, 2:, None]
+
+    xy, _ = to_grid(c0, pix)
+    pix = pix[((xy > -reach) & (xy < n + reach)).all(axis=1)]
+    if len(pix) < 4 * n * n:
+        return c0, float("nan")
+    image = g[pix[:, 1].astype(int), pix[:, 0].astype(int)]
+    sub = (pix[:, None, :] + PHOTO_SUBPIXELS[None]).reshape(-1, 2)  # 4 sub-pixels per pixel
+
+    def geometry(x, p=sub):  # per point: grid x, y and the blur's widths along the grid's axes
+        xy, J = to_grid(x[:8].reshape(4, 2), p)
+        s2 = np.exp(x[8])
+        return np.c_[xy, np.sqrt(s2 * (J**2).sum(axis=2))]
+
+    def axis_weights(q, s):  # (N, cells) weight of each cell along one axis, and its derivatives
+        z = (q[:, None] - edges[None]) / s[:, None]
+        F, f = ndtr(z), np.exp(-0.5 * z * z) / np.sqrt(2 * np.pi)
+        return F[:, :-1] - F[:, 1:], (f[:, :-1] - f[:, 1:]) / s[:, None], (z * f)[:, 1:] - (z * f)[:, :-1]
+
+    def weights(x):  # per pixel, how much of each grey level it sees (pixels, 3), and the parts
+        G = geometry(x)
+        wx, dwx, swx = axis_weights(G[:, 0], G[:, 2])
+        wy, dwy, swy = axis_weights(G[:, 1], G[:, 3])
+        W = np.stack([((wy @ m) * wx).sum(axis=1) for m in classes], axis=1)
+        return W.reshape(len(pix), 4, 3).mean(axis=1), (G, wx, dwx, swx, wy, dwy, swy)
+
+    def model(x, derivatives=True):  # residuals (pixels) and their Jacobian (pixels, 12)
+        W, (G, wx, dwx, swx, wy, dwy, swy) = weights(x)
+        r = W @ x[9:] - image
+        if not derivatives:
+            return r, None
+        A = sum(level * m for level, m in zip(x[9:], classes, strict=True))  # the grey levels' map
+        yA = wy @ A
+        dm = np.c_[  # d model / d (x, y, sx, sy) per sub-pixel
+            (yA * dwx).sum(axis=1),
+            ((dwy @ A) * wx).sum(axis=1),
+            (yA * swx).sum(axis=1) / G[:, 2],
+            ((swy @ A) * wx).sum(axis=1) / G[:, 3],
+        ]
+        G0 = geometry(x, pix)  # the geometry's derivatives at the pixel's centre serve its sub-pixels
+        dG = np.stack([(geometry(x + h, pix) - G0) / PHOTO_STEP for h in np.eye(12)[:9] * PHOTO_STEP], axis=2)
+        return r, np.c_[np.einsum("nsq,nqk->nk", dm.reshape(len(pix), 4, 4), dG) / 4.0, W]
+
+    def cost(r):  # Huber's: quadratic within PHOTO_F_SCALE grey levels, linear beyond
+        a = np.abs(r)
+        return float(
+            np.where(a < PHOTO_F_SCALE, 0.5 * a * a, PHOTO_F_SCALE * (a - 0.5 * PHOTO_F_SCALE)).sum()
+        )
+
+    def start(blur):  # the corners given, a blur, and the grey levels that fit them best
+        x = np.r_[c0.ravel(), np.log(blur**2 + 1.0 / 48.0), np.zeros(3)]
+        x[9:] = np.linalg.lstsq(weights(x)[0], image, rcond=None)[0]
+        return x
+
+    x = min((start(b) for b in PHOTO_BLURS), key=lambda x: cost(model(x, derivatives=False)[0]))
+    r, J = model(x)
+    damping, converged = 1e-3, False
+    for _ in range(PHOTO_ITERATIONS):  # Levenberg-Marquardt on Huber-weighted normal equations
+        w = np.minimum(1.0, PHOTO_F_SCALE / np.maximum(np.abs(r), 1e-12))
+        N, b = J.T @ (w[:, None] * J), J.T @ (w * r)
+        try:
+            step = np.linalg.solve(N + damping * np.diag(np.diag(N)), -b)
+        except np.linalg.LinAlgError:
+            return c0, float("nan")
+        r_new = model(x + step, derivatives=False)[0]
+        if np.isfinite(r_new).all() and cost(r_new) < cost(r):
+            x, damping = x + step, damping / 3.0
+            if np.abs(step[:8]).max() < PHOTO_TOLERANCE:
+                converged = True
+                break
+            r, J = model(x)
+        else:
+            damping *= 4.0
+    c = x[:8].reshape(4, 2)
+    lost = not np.isfinite(x).all() or x[10] - x[9] < PHOTO_CONTRAST  # paper no brighter than ink
+    if not converged or lost or np.abs(c - c0).max() > PHOTO_MAX_MOVE:
+        return c0, float("nan")
+    return c, float(np.sqrt(max(np.exp(x[8]) - 1.0 / 48.0, 0.0)))
+
+
 def _intersect(l1, l2) -> np.ndarray:
     (m1, d1), (m2, d2) = l1, l2
     A = np.c_[d1, -d2]
@@ -347,8 +506,9 @@ def detect_tags(
         family: "36h11" (or another of FAMILIES).
         size: the tags' edge [m] (the black square).
         ids: keep only these ids (None: all); others are ignored.
-        refine: corner refinement, one of REFINEMENTS: "edges" (default: line fits to the black
-            square's edges, `refine_edges`), "subpix", "apriltag" (module docstring), "none".
+        refine: corner refinement, one of REFINEMENTS: "photometric" (default: `refine_edges`, then
+            the tag's bitmap fitted to the image, `refine_photometric`), "edges" (line fits to the
+            black square's edges alone), "subpix", "apriltag" (module docstring), "none".
         encoding: the channel order of a 3-channel image.
         distortion: plumb-bob coefficients of an unrectified image (None: zero).
 
@@ -369,8 +529,10 @@ def detect_tags(
         if keep is not None and int(i) not in keep:
             continue
         c = c.reshape(4, 2).astype(float)
-        if refine == "edges":
+        if refine in ("edges", "photometric"):
             c = refine_edges(gray, c, cells)
+        if refine == "photometric":
+            c = refine_photometric(gray, c, _bitmap(family, int(i)))[0]
         elif refine == "apriltag":
             c = c - APRILTAG_OFFSET
         T, err = tag_pose(c, camera, size, distortion)
