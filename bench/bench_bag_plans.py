@@ -171,8 +171,11 @@ def demo_plan(cloud: ObjectCloud, Gi: Grasp, Gd: Grasp, params: DMGParams | None
     return dmg, plan(dmg, Gi, Gd, CRITERION)
 
 
-def completed_frames(bag: Path, first: int | None = None, threads: int = 2, object_class: str = "hammer"):
-    """Planned for every frame of a bag with perception_node's and the demo's settings."""
+def completed_frames(
+    bag: Path, first: int | None = None, threads: int = 2, object_class: str = "hammer", only=None
+):
+    """Planned for every frame of a bag (or the frame indices in `only`) with perception_node's and
+    the demo's settings; a frame left out is None."""
     torch.set_num_threads(threads)
     recorded = list(frames(bag))[:first]
     if not recorded:
@@ -181,7 +184,10 @@ def completed_frames(bag: Path, first: int | None = None, threads: int = 2, obje
     completer.warm_up()
     see = Perception(completer, object_class)
     Gi, Gd = demo_task(see.opening(recorded[0][1]))
-    for image, js, info in recorded:
+    for k, (image, js, info) in enumerate(recorded):
+        if only is not None and k not in only:
+            yield None
+            continue
         c, why = see(image, js, info)
         if c is None:
             yield Planned(None, None, None, Gi, Gd, f"no Pv: {why}")

@@ -78,6 +78,7 @@ def main() -> None:
     p.add_argument("--bag", default=str(ROOT / "out" / "bags" / "hammer_40"))
     p.add_argument("--grasp-x", type=float, default=-0.05, help="as given to dmg-record-sim (the demo's)")
     p.add_argument("--first", type=int, help="only the bag's first N frames")
+    p.add_argument("--frames", help="only these frame indices, e.g. 6,30 (with --verbose: why each ended)")
     p.add_argument("--open-loop", action="store_true", help="no tag measurements (every motion as planned)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--json", action="store_true")
@@ -97,8 +98,11 @@ def main() -> None:
     q0 = arms.configuration(right=HOLD_ARMS["right"], left=HOLD_ARMS["left"])
     H_T_mesh = held_pose(a.grasp_x)
     rows = []
-    frames = completed_frames(Path(a.bag), first=a.first, threads=a.threads)
+    only = None if a.frames is None else {int(k) for k in a.frames.split(",")}
+    frames = completed_frames(Path(a.bag), first=a.first, threads=a.threads, only=only)
     for k, fr in enumerate(tqdm(frames, desc="frames", mininterval=2)):
+        if fr is None:
+            continue
         if fr.result is None or not fr.result.success:
             rows.append({"frame": k, "status": "no plan", "why": fr.message})
             continue
@@ -118,7 +122,7 @@ def main() -> None:
         rows.append({"frame": k, **out})
         if a.verbose:
             tqdm.write(
-                f"{k}: {out['status']} {out.get('err_p_cm', float('nan')):.2f} cm  {out.get('why', '')[:300]}"
+                f"{k}: {out['status']} {out.get('err_p_cm', float('nan')):.2f} cm  {out.get('why', '')[:2000]}"
             )
     counts = Counter(r["status"] for r in rows)
     held = [r for r in rows if r.get("held")]
