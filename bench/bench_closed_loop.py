@@ -30,7 +30,7 @@ from dmg_executor.executor import Executor
 from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, replanner, run_closed_loop
 from dmg_executor.scenario import push_tasks
 from dmg_executor.sim import HOLD_ARMS, PushSim, TagView
-from dmg_executor.tag import TagError
+from dmg_executor.tag import DEFAULT_REFINE, REFINEMENTS, TagError
 from dmg_executor.world import SlipModel, WorldError
 from dmg_planner.planner import new_dmg, plan
 
@@ -66,7 +66,9 @@ def run_task(ex, pt, q0, slip_seed, args) -> dict:
         except TagError as e:
             return {**row, "status": "no tag", "why": str(e)[:80]}
     rng = np.random.default_rng(slip_seed)
-    eye = TagGrasp(ex, view.camera, lambda q: view.world_T_camera(), view.tag.id, view.tag.size)
+    eye = TagGrasp(
+        ex, view.camera, lambda q: view.world_T_camera(), view.tag.id, view.tag.size, refine=args.tag_refine
+    )
     try:
         eye.anchor(view.image(rng), sim.q)
     except TagNotVisible as e:
@@ -126,6 +128,9 @@ def main() -> None:
     ap.add_argument("--objects", default="gelatin_box,potted_meat_can,hammer")
     ap.add_argument("--exact", action="store_true", help="zero-noise sim (no slip)")
     ap.add_argument("--blur", type=float, default=0.0, help="Gaussian blur of the colour images [px]")
+    ap.add_argument(
+        "--tag-refine", default=DEFAULT_REFINE, choices=list(REFINEMENTS), help="the tag's corners"
+    )
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--verbose", action="store_true", help="print what the closed loop said per task")
     args = ap.parse_args()

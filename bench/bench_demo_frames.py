@@ -34,6 +34,7 @@ from dmg_executor.executor import Executor
 from dmg_executor.feedback import LoopSettings, TagGrasp, grasp_errors, replanner, run_closed_loop
 from dmg_executor.push import PushSettings
 from dmg_executor.sim import HOLD_ARMS, PushSim, TagView
+from dmg_executor.tag import DEFAULT_REFINE, REFINEMENTS
 from dmg_executor.world import SlipModel
 from dmg_perception.shapes import held_pose, ycb_shape
 
@@ -42,12 +43,27 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from demo import CRITERION, TAG_SIZE  # noqa: E402  (the demo's settings)
 
 
-def execute(ex, q0, H_T_mesh, cloud, dmg, first, Gi, Gd, seed: int, closed: bool, loop_settings=None) -> dict:
+def execute(
+    ex,
+    q0,
+    H_T_mesh,
+    cloud,
+    dmg,
+    first,
+    Gi,
+    Gd,
+    seed: int,
+    closed: bool,
+    loop_settings=None,
+    tag_refine=DEFAULT_REFINE,
+) -> dict:
     """One demo run from a plan: the true hammer held at H_T_mesh, slip seed `seed`."""
     sim = PushSim(ex.arms, ycb_shape("hammer"), q0, H_T_mesh, slip=SlipModel(seed=seed))
     rng = np.random.default_rng(seed)
     view = TagView(sim, size=TAG_SIZE)
-    eye = TagGrasp(ex, view.camera, lambda q: view.world_T_camera(), view.tag.id, view.tag.size)
+    eye = TagGrasp(
+        ex, view.camera, lambda q: view.world_T_camera(), view.tag.id, view.tag.size, refine=tag_refine
+    )
     try:
         eye.anchor(view.image(rng), sim.q)
     except TagNotVisible as e:
@@ -81,6 +97,9 @@ def main() -> None:
     p.add_argument("--frames", help="only these frame indices, e.g. 6,30 (with --verbose: why each ended)")
     p.add_argument("--open-loop", action="store_true", help="no tag measurements (every motion as planned)")
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument(
+        "--tag-refine", default=DEFAULT_REFINE, choices=list(REFINEMENTS), help="the tag's corners"
+    )
     p.add_argument("--json", action="store_true")
     p.add_argument("--verbose", action="store_true", help="the loop's message per frame")
     p.add_argument(
@@ -118,6 +137,7 @@ def main() -> None:
             k,
             not a.open_loop,
             loop_settings,
+            a.tag_refine,
         )
         rows.append({"frame": k, **out})
         if a.verbose:

@@ -333,6 +333,7 @@ def test_bad_sim_clock_parameters_stop_the_start_with_the_reason(bad, why, ros_d
         ("image_wait_s:=soon", "image_wait_s='soon': a finite float is expected"),
         ("holder:=left", "holder and pusher must be right and left, one each"),
         ("tag_family:=36h12", "tag_family='36h12' is none of"),
+        ("tag_refine:=sharp", "tag_refine='sharp' is none of"),
         ("max_replans:=-1", "max_replans and max_corrections must be 0 or more"),
     ],
 )

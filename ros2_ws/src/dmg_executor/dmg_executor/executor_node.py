@@ -11,8 +11,9 @@ holder has now (the identity grasp of a fresh object frame with the gripper's op
 previous goal on that object ended). Then every push is planned (IK, collisions, time
 parametrisation): a failure aborts with the motion and phase, nothing having moved.
 
-Closed loop (`closed_loop`, on by default): the object's AprilTag (`tag_id`, `tag_size`, 36h11) in
-the colour images (`rgb_topic` + its camera_info) anchors the object frame at the start and, after
+Closed loop (`closed_loop`, on by default): the object's AprilTag (`tag_id`, `tag_size`, 36h11; its
+corners refined by `tag_refine`: "photometric", the tag's bitmap fitted to the image, or the faster
+"edges") in the colour images (`rgb_topic` + its camera_info) anchors the object frame at the start and, after
 every motion, measures the grasp reached (feedback.TagGrasp); a motion that ends off its planned
 grasp is followed by a new plan from the measured grasp through the planner service (`plan_service`:
 the stored graph is reused, no cloud sent), and a last corrective plan runs while the end is off the
@@ -65,7 +66,7 @@ from dmg_executor.conversions import grasp_from_msg, grasp_to_msg, motions_from_
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import Executor, PhasePlan
 from dmg_executor.feedback import LoopSettings, MotionReport, TagGrasp, run_closed_loop, view_in_object_frame
-from dmg_executor.tag import FAMILIES
+from dmg_executor.tag import DEFAULT_REFINE, FAMILIES, REFINEMENTS
 from dmg_msgs.action import ExecutePlan
 from dmg_msgs.srv import ManageGraphs, PlanInHand
 from dmg_perception.camera import Camera
@@ -88,7 +89,7 @@ DEFAULTS = {
     "holder": "right", "pusher": "left", "planner_graphs_service": "/dmg_planner/manage_graphs",
     "grasp_tol_m": 0.005, "grasp_tol_deg": 5.0, "success_err_p_m": 0.01, "success_err_o_pct": 10.0,
     "joint_tol": 0.02, "settle_s": 3.0, "joint_state_wait_s": 10.0, "clock_stall_s": 5.0,
-    "closed_loop": True, "tag_id": 0, "tag_size": 0.03, "tag_family": "36h11",
+    "closed_loop": True, "tag_id": 0, "tag_size": 0.03, "tag_family": "36h11", "tag_refine": DEFAULT_REFINE,
     "rgb_topic": "/kinect/rgb/image_raw", "rgb_info_topic": "/kinect/rgb/camera_info",
     "image_wait_s": 3.0, "plan_service": "/dmg_planner/plan", "replan_timeout_s": 20.0,
     **{k: getattr(LoopSettings, k) for k in LOOP},
@@ -129,6 +130,8 @@ def check_parameters(values: dict) -> LoopSettings:
         raise ValueError(f"tag_id={values['tag_id']!r} must be 0 or more")
     if values["tag_family"] not in FAMILIES:
         raise ValueError(f"tag_family={values['tag_family']!r} is none of {', '.join(FAMILIES)}")
+    if values["tag_refine"] not in REFINEMENTS:
+        raise ValueError(f"tag_refine={values['tag_refine']!r} is none of {', '.join(REFINEMENTS)}")
     sides = (values["holder"], values["pusher"])
     if not set(sides) <= set(yd.SIDES) or sides[0] == sides[1]:
         raise ValueError(f"holder and pusher must be {' and '.join(yd.SIDES)}, one each; got {sides}")
@@ -388,6 +391,7 @@ class ExecutorNode(Node):
             eye = TagGrasp(
                 self.core, camera, lambda q: rgb.world_T_color(self.core.arms.model, self._fk_data, q),
                 int(self.p("tag_id")), float(self.p("tag_size")), str(self.p("tag_family")),
+                refine=str(self.p("tag_refine")),
             )  # fmt: skip
             eye.anchor(image, q)
         except ExecutorError as e:

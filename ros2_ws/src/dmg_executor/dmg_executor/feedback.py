@@ -35,7 +35,14 @@ import numpy as np
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import ExecutionPlan, Executor, PhasePlan, Robot
 from dmg_executor.push import O_T_tcp, grasp_after
-from dmg_executor.tag import anchor, find_tag, grasp_from_corners, grasp_from_tag
+from dmg_executor.tag import (
+    DEFAULT_REFINE,
+    REFINEMENTS,
+    anchor,
+    find_tag,
+    grasp_from_corners,
+    grasp_from_tag,
+)
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
 from dmg_planner.geometry import angle_about, err_o_percent, err_p, wrap_pi
@@ -329,6 +336,7 @@ class TagGrasp:
         tag_id, tag_size: the object's tag (36h11 by default) and the edge of its black square [m].
         planar: fit only the grip's own freedoms to the tag's corners (tag.grasp_from_corners);
             False: the corners' 6-DoF pose as it is (tag.grasp_from_tag).
+        refine: the corner refinement (tag.REFINEMENTS; default tag.DEFAULT_REFINE, "photometric").
     """
 
     def __init__(
@@ -340,7 +348,11 @@ class TagGrasp:
         tag_size: float,
         family: str = "36h11",
         planar: bool = True,
+        refine: str = DEFAULT_REFINE,
     ) -> None:
+        if refine not in REFINEMENTS:
+            raise ExecutorError(f"unknown corner refinement {refine!r}; known: {', '.join(REFINEMENTS)}")
+        self.refine = refine
         self.arms, self.holder = executor.arms, executor.holder
         self.camera, self.world_T_camera = camera, world_T_camera
         self.tag_id, self.tag_size, self.family, self.planar = int(tag_id), float(tag_size), family, planar
@@ -348,7 +360,9 @@ class TagGrasp:
         self.last = None  # the last TagDetection
 
     def _detect(self, image: np.ndarray, q: np.ndarray):
-        self.last = find_tag(image, self.camera, self.tag_id, family=self.family, size=self.tag_size)
+        self.last = find_tag(
+            image, self.camera, self.tag_id, family=self.family, size=self.tag_size, refine=self.refine
+        )
         return self.last.camera_T_tag, self.world_T_camera(q), self.arms.tcp_pose(q, self.holder)
 
     def anchor(self, image: np.ndarray, q: np.ndarray) -> np.ndarray:
