@@ -107,6 +107,27 @@ def test_a_blurred_tag_is_posed_within_a_millimetre_and_half_a_degree(scene, mot
     assert abs(blur - 1.0) < 0.1  # [px]
 
 
+def test_a_tag_blurred_by_one_and_a_half_pixels_is_found_in_a_sharpened_look(scene):
+    """Under 1.5 px of blur OpenCV's decoder misses the bits of the 25 px tag; detect_tags looks
+    again in an unsharp-masked image and poses it within a millimetre (corners fitted on the image
+    as it came). Planted bug caught: no second look (no tag found)."""
+    cam = scene["camera"]
+    H_T_mesh = planar_motion(0.002, 0.002, 0.04) @ H_T_MESH
+    tag = Tag(0, SIZE, scene["mesh_T_tag"])
+    objects = [(scene["mesh"], scene["world_T_H"] @ H_T_mesh, tag)]
+    image = render_rgb(
+        cam,
+        np.linalg.inv(scene["world_T_cam"]),
+        scene["shapes"],
+        objects,
+        rng=np.random.default_rng(2),
+        blur=1.5,
+    )
+    truth = np.linalg.inv(scene["world_T_cam"]) @ scene["world_T_H"] @ H_T_mesh @ tag.mesh_T_tag
+    T = find_tag(image, cam, 0, size=SIZE).camera_T_tag
+    assert 1000 * np.linalg.norm(T[:3, 3] - truth[:3, 3]) < 1.0  # [mm]
+
+
 def test_the_photometric_fit_gives_up_rather_than_wander():
     """A patch with no tag in it (uniform grey) leaves the starting corners as they were, blur NaN."""
     gray = np.full((120, 120), 128, np.uint8)

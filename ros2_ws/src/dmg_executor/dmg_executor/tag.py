@@ -90,6 +90,7 @@ EDGE_ITERATIONS, EDGE_TOLERANCE = 20, 0.002  # [px] refine_edges stops when no c
 PHOTO_F_SCALE, PHOTO_REACH, PHOTO_MAX_MOVE, PHOTO_CONTRAST = 12.0, 0.5, 1.5, 10.0
 PHOTO_TOLERANCE, PHOTO_ITERATIONS, PHOTO_STEP = 1e-3, 30, 1e-4
 PHOTO_BLURS = (0.1, 0.5, 0.9, 1.3, 1.7)  # [px] the blurs the fit may start from (the best of them)
+SHARPEN_AMOUNT, SHARPEN_SIGMA = 1.0, 2.0  # detection's second look, when the first finds no tag
 PHOTO_SUBPIXELS = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]])
 ENCODINGS = ("rgb8", "bgr8", "mono8")
 # The smallest tag looked for: its black square's side in the image [px]. OpenCV's default minimum is
@@ -241,6 +242,15 @@ def _gray(image, encoding: str) -> np.ndarray:
             f"a (H, W, {img.shape[2]}) image with encoding {encoding!r}: use rgb8 or bgr8 (H, W, 3)"
         )
     return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY if encoding == "rgb8" else cv2.COLOR_BGR2GRAY)
+
+
+def _sharpened(gray: np.ndarray) -> np.ndarray:
+    """gray with its detail (gray less a Gaussian blur of SHARPEN_SIGMA px) added SHARPEN_AMOUNT times
+    (unsharp masking): OpenCV's detector reads the bits of a 25 px tag under 1.5 px of blur in it
+    (1 of 3 images without), the corners then refined on the image as it came."""
+    return cv2.addWeighted(
+        gray, 1 + SHARPEN_AMOUNT, cv2.GaussianBlur(gray, (0, 0), SHARPEN_SIGMA), -SHARPEN_AMOUNT, 0
+    )
 
 
 @lru_cache(maxsize=16)
@@ -521,8 +531,11 @@ def detect_tags(
     _intrinsics(camera, distortion)  # bad intrinsics are refused even when no tag is seen
     gray = _gray(image, encoding)
     min_rate = min(0.03, 4 * MIN_SIDE_PX / max(gray.shape))  # (OpenCV's 3 % where that is smaller)
-    corners, found, _ = _detector(family, refine, min_rate).detectMarkers(gray)
     keep = None if ids is None else {int(i) for i in np.atleast_1d(ids)}
+    corners, found, _ = _detector(family, refine, min_rate).detectMarkers(gray)
+    wanted = [] if found is None else [i for i in found.reshape(-1) if keep is None or int(i) in keep]
+    if not wanted:  # blur hides the bits from OpenCV's decoder: look again in a sharpened image
+        corners, found, _ = _detector(family, refine, min_rate).detectMarkers(_sharpened(gray))
     out = []
     cells = _family(family).markerSize + 2
     for c, i in zip(corners, [] if found is None else found.reshape(-1), strict=True):
