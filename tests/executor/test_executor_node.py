@@ -74,6 +74,13 @@ class Client:
         self.client = ActionClient(node, ExecutePlan, ACTION)
         assert self.client.wait_for_server(timeout_sec=60), "executor_node's action did not appear"
         wait_for_joint_states(node)
+        # wait_for_server sees the server from this side only; until the server has matched this
+        # client's response reader too, an answer can be lost (the lost-response race of ROS 2
+        # services, ros2/rmw_cyclonedds#187, ros2/rmw_fastrtps#467; a first goal once went
+        # unanswered for 30 s here on a loaded machine). A second of discovery before the first goal.
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.0:
+            node.test_executor.spin_once(timeout_sec=0.05)
 
     def spin_until(self, future, timeout: float):
         self.node.test_executor.spin_until_future_complete(future, timeout_sec=timeout)
