@@ -35,6 +35,9 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=900.0, help="per run [s]")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--update-from-views", action="store_true", help="scripts/demo.py's flag of that name")
+    ap.add_argument(
+        "--tag-refine", default="photometric", choices=("photometric", "edges"), help="scripts/demo.py's"
+    )
     args = ap.parse_args()
     seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else list(range(args.runs))
     rows = []
@@ -44,7 +47,8 @@ def main() -> None:
         try:
             subprocess.run(
                 [sys.executable, str(ROOT / "scripts" / "demo.py"), "--seed", str(seed), "--no-bag"]
-                + (["--update-from-views"] if args.update_from_views else []),
+                + (["--update-from-views"] if args.update_from_views else [])
+                + ["--tag-refine", args.tag_refine],
                 cwd=ROOT, timeout=args.timeout, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False,
             )  # fmt: skip
             r = (

@@ -306,6 +306,10 @@ def main() -> int:
         help="send perception's newest completed cloud (moved into the object frame with the measured grasp) "
         "with every replan: the planner updates its graph from the new view (executor_node's update_from_views)",
     )  # fmt: skip
+    ap.add_argument(
+        "--tag-refine", default="photometric", choices=("photometric", "edges"),
+        help="executor_node's tag_refine: the tag's corners by its bitmap fitted to the image, or by edge fits",
+    )  # fmt: skip
     args = ap.parse_args()
     t_start = time.perf_counter()
     OUT.mkdir(parents=True, exist_ok=True)
@@ -318,7 +322,8 @@ def main() -> int:
         start("perception_node", "--ros-args", *PERCEPTION),
         start("planner_node", "--ros-args", "-p", f"graph_dir:={graph_dir}"),
         start("executor_node", "--ros-args", "-p", "use_sim_time:=true", "-p", f"tag_size:={TAG_SIZE}",
-              "-p", f"update_from_views:={'true' if args.update_from_views else 'false'}"),
+              "-p", f"update_from_views:={'true' if args.update_from_views else 'false'}",
+              "-p", f"tag_refine:={args.tag_refine}"),
     ]  # fmt: skip
     rclpy.init()
     demo = Demo(record=not args.no_bag)
