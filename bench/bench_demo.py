@@ -36,7 +36,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--update-from-views", action="store_true", help="scripts/demo.py's flag of that name")
     ap.add_argument(
-        "--tag-refine", default="photometric", choices=("photometric", "edges"), help="scripts/demo.py's"
+        "--tag-refine", default="edges", choices=("photometric", "edges"), help="scripts/demo.py's"
     )
     args = ap.parse_args()
     seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else list(range(args.runs))

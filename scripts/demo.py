@@ -307,7 +307,7 @@ def main() -> int:
         "with every replan: the planner updates its graph from the new view (executor_node's update_from_views)",
     )  # fmt: skip
     ap.add_argument(
-        "--tag-refine", default="photometric", choices=("photometric", "edges"),
+        "--tag-refine", default="edges", choices=("photometric", "edges"),
         help="executor_node's tag_refine: the tag's corners by its bitmap fitted to the image, or by edge fits",
     )  # fmt: skip
     args = ap.parse_args()

@@ -80,7 +80,7 @@ def test_detected_corners_follow_the_printed_tag(scene):
 
 @pytest.mark.parametrize("motion", [(0.0, 0.0, 0.0), (0.004, -0.003, 4.0), (-0.002, 0.004, -3.0)])
 def test_a_blurred_tag_is_posed_within_a_millimetre_and_half_a_degree(scene, motion):
-    """With 1 px of Gaussian blur and noise the pose from the default corners (refine_photometric:
+    """With 1 px of Gaussian blur and noise the pose from the photometric corners (refine_photometric:
     the tag's bitmap fitted to the grey levels) is within 1 mm and 0.5 degrees of the truth, and the
     fitted blur is the one rendered. Planted bug caught: the edge profiles alone (refine="edges",
     3 to 4 mm off in depth here, and one of these poses flipped by IPPE's ambiguity)."""
@@ -97,7 +97,7 @@ def test_a_blurred_tag_is_posed_within_a_millimetre_and_half_a_degree(scene, mot
         blur=1.0,
     )
     truth = np.linalg.inv(scene["world_T_cam"]) @ scene["world_T_H"] @ H_T_mesh @ tag.mesh_T_tag
-    T = find_tag(image, cam, 0, size=SIZE).camera_T_tag
+    T = find_tag(image, cam, 0, size=SIZE, refine="photometric").camera_T_tag
     assert 1000 * np.linalg.norm(T[:3, 3] - truth[:3, 3]) < 1.0  # [mm]
     dR = T[:3, :3].T @ truth[:3, :3]
     assert np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))) < 0.5
@@ -124,7 +124,7 @@ def test_a_tag_blurred_by_one_and_a_half_pixels_is_found_in_a_sharpened_look(sce
         blur=1.5,
     )
     truth = np.linalg.inv(scene["world_T_cam"]) @ scene["world_T_H"] @ H_T_mesh @ tag.mesh_T_tag
-    T = find_tag(image, cam, 0, size=SIZE).camera_T_tag
+    T = find_tag(image, cam, 0, size=SIZE, refine="photometric").camera_T_tag
     assert 1000 * np.linalg.norm(T[:3, 3] - truth[:3, 3]) < 1.0  # [mm]
 
 

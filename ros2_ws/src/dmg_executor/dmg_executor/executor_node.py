@@ -12,8 +12,8 @@ previous goal on that object ended). Then every push is planned (IK, collisions,
 parametrisation): a failure aborts with the motion and phase, nothing having moved.
 
 Closed loop (`closed_loop`, on by default): the object's AprilTag (`tag_id`, `tag_size`, 36h11; its
-corners refined by `tag_refine`: "photometric", the tag's bitmap fitted to the image, or the faster
-"edges") in the colour images (`rgb_topic` + its camera_info) anchors the object frame at the start and, after
+corners refined by `tag_refine`: "edges", line fits to the black square's edges, or "photometric",
+the tag's bitmap fitted to the image) in the colour images (`rgb_topic` + its camera_info) anchors the object frame at the start and, after
 every motion, measures the grasp reached (feedback.TagGrasp); a motion that ends off its planned
 grasp is followed by a new plan from the measured grasp through the planner service (`plan_service`:
 the stored graph is reused, no cloud sent), and a last corrective plan runs while the end is off the

@@ -22,9 +22,10 @@ APRILTAG_OFFSET) 0.15 to 0.2 px, at ~0.5 to 1 s per image, and it sometimes find
 small needs ~0.05 px corners for a degree (its tilt is weakly observed). "edges" takes OpenCV's
 quad unrefined and fits a line to each edge of the black square from intensity profiles across it
 (`refine_edges`, the idea of AprilTag 3's edge refinement): ~0.02 px sharp, a few ms, but 0.1 px
-off under 1 px of blur (its short profiles meet the data bits). The default, "photometric", starts
-there and fits the tag's own bitmap, blurred, to the grey levels (`refine_photometric`): ~0.015 px
-under that blur, a few tens of ms.
+off under 1 px of blur (its short profiles meet the data bits); it is the default, the closed
+loop's (the live demo did better with it than with the next one: docs/BENCHMARKS.md, "The demo
+over 10 runs"). "photometric" starts there and fits the tag's own bitmap, blurred, to the grey
+levels (`refine_photometric`): ~0.015 px under that blur, about 0.1 s.
 
 The measured grasp: the object frame O is the holding tcp at the initial grasp (DESIGN.md). The tag
 is glued to the object, so its pose in O is constant: H0_T_tag, measured once at the start
@@ -78,7 +79,7 @@ REFINEMENTS = {
     "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
     "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
 }
-DEFAULT_REFINE = "photometric"
+DEFAULT_REFINE = "edges"
 # OpenCV's APRILTAG refinement returns corners in the AprilTag library's convention, pixel centres at
 # +0.5 (AprilRobotics/apriltag#121; measured here: +0.42 px in u and v); moved back to OpenCV's.
 APRILTAG_OFFSET = 0.5
@@ -516,9 +517,9 @@ def detect_tags(
         family: "36h11" (or another of FAMILIES).
         size: the tags' edge [m] (the black square).
         ids: keep only these ids (None: all); others are ignored.
-        refine: corner refinement, one of REFINEMENTS: "photometric" (default: `refine_edges`, then
-            the tag's bitmap fitted to the image, `refine_photometric`), "edges" (line fits to the
-            black square's edges alone), "subpix", "apriltag" (module docstring), "none".
+        refine: corner refinement, one of REFINEMENTS: "edges" (default: line fits to the black
+            square's edges, `refine_edges`), "photometric" (those, then the tag's bitmap fitted to
+            the image, `refine_photometric`), "subpix", "apriltag" (module docstring), "none".
         encoding: the channel order of a 3-channel image.
         distortion: plumb-bob coefficients of an unrectified image (None: zero).
 
