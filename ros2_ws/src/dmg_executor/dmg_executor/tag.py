@@ -23,8 +23,8 @@ small needs ~0.05 px corners for a degree (its tilt is weakly observed). "edges"
 quad unrefined and fits a line to each edge of the black square from intensity profiles across it
 (`refine_edges`, the idea of AprilTag 3's edge refinement): ~0.02 px sharp, a few ms, but 0.1 px
 off under 1 px of blur (its short profiles meet the data bits); it is the default, the closed
-loop's (the live demo did better with it than with the next one: docs/BENCHMARKS.md, "The demo
-over 10 runs"). "photometric" starts there and fits the tag's own bitmap, blurred, to the grey
+loop's, which did no better with the next one (docs/BENCHMARKS.md, "The demo's mission on 40
+recorded frames"). "photometric" starts there and fits the tag's own bitmap, blurred, to the grey
 levels (`refine_photometric`): ~0.015 px under that blur, about 0.1 s.
 
 The measured grasp: the object frame O is the holding tcp at the initial grasp (DESIGN.md). The tag
