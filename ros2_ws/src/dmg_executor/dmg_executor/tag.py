@@ -358,6 +358,13 @@ def refine_photometric(
         finds the paper less than PHOTO_CONTRAST grey levels brighter than the ink, or moves a
         corner by more than PHOTO_MAX_MOVE px.
     """
+    try:
+        return _photometric_fit(gray, corners, bitmap, reach)
+    except np.linalg.LinAlgError:  # corners in a line (a degenerate homography) on the way
+        return np.asarray(corners, float).reshape(4, 2), float("nan")
+
+
+def _photometric_fit(gray, corners, bitmap, reach: float) -> tuple[np.ndarray, float]:
     from scipy.special import ndtr
 
     g = np.asarray(gray, np.float64)
