@@ -129,16 +129,16 @@ def test_a_tag_blurred_by_one_and_a_half_pixels_is_found_in_a_sharpened_look(sce
 
 
 def test_the_photometric_fit_gives_up_rather_than_wander():
-    """A patch with no tag in it (uniform grey), or corners in a line, leave the starting corners as
-    they were, blur NaN."""
+    """A patch with no tag in it (uniform grey), or four corners at one point, leave the starting
+    corners as they were, blur NaN. Planted bug caught: the singular homography's LinAlgError."""
     gray = np.full((120, 120), 128, np.uint8)
     start = np.array([[40.0, 40.0], [80.0, 40.0], [80.0, 80.0], [40.0, 80.0]])
     corners, blur = refine_photometric(gray, start, Tag(0, SIZE).bitmap())
     np.testing.assert_array_equal(corners, start)
     assert np.isnan(blur)
-    line = np.array([[40.0, 40.0], [60.0, 40.0], [80.0, 40.0], [100.0, 40.0]])  # no homography
-    corners, blur = refine_photometric(gray, line, Tag(0, SIZE).bitmap())
-    np.testing.assert_array_equal(corners, line)
+    point = np.full((4, 2), 50.0)  # no homography maps the tag's square onto it
+    corners, blur = refine_photometric(gray, point, Tag(0, SIZE).bitmap())
+    np.testing.assert_array_equal(corners, point)
     assert np.isnan(blur)
 
 

@@ -360,7 +360,7 @@ def refine_photometric(
     """
     try:
         return _photometric_fit(gray, corners, bitmap, reach)
-    except np.linalg.LinAlgError:  # corners in a line (a degenerate homography) on the way
+    except np.linalg.LinAlgError:  # corners that no homography reaches (all at one point)
         return np.asarray(corners, float).reshape(4, 2), float("nan")
 
 
