@@ -36,11 +36,18 @@ def scene():
     return make_scene()
 
 
-def render(scene, tag_id=0, H_T_mesh=H_T_MESH, seed=0):
+def render(scene, tag_id=0, H_T_mesh=H_T_MESH, seed=0, blur=0.0):
     tag = Tag(tag_id, SIZE, scene["mesh_T_tag"])
     objects = [(scene["mesh"], scene["world_T_H"] @ H_T_mesh, tag)]
     rng = np.random.default_rng(seed)
-    return render_rgb(scene["camera"], np.linalg.inv(scene["world_T_cam"]), scene["shapes"], objects, rng=rng)
+    return render_rgb(
+        scene["camera"], np.linalg.inv(scene["world_T_cam"]), scene["shapes"], objects, rng=rng, blur=blur
+    )
+
+
+def true_camera_T_tag(scene, H_T_mesh=H_T_MESH):
+    """The rendered tag's pose in the camera (the scene's truth)."""
+    return np.linalg.inv(scene["world_T_cam"]) @ scene["world_T_H"] @ H_T_mesh @ scene["mesh_T_tag"]
 
 
 def angle_deg(q1, q2):
@@ -86,24 +93,15 @@ def test_a_blurred_tag_is_posed_within_a_millimetre_and_half_a_degree(scene, mot
     3 to 4 mm off in depth here, and one of these poses flipped by IPPE's ambiguity)."""
     cam, vx, vz, deg = scene["camera"], *motion
     H_T_mesh = planar_motion(vx, vz, np.radians(deg)) @ H_T_MESH
-    tag = Tag(0, SIZE, scene["mesh_T_tag"])
-    objects = [(scene["mesh"], scene["world_T_H"] @ H_T_mesh, tag)]
-    image = render_rgb(
-        cam,
-        np.linalg.inv(scene["world_T_cam"]),
-        scene["shapes"],
-        objects,
-        rng=np.random.default_rng(3),
-        blur=1.0,
-    )
-    truth = np.linalg.inv(scene["world_T_cam"]) @ scene["world_T_H"] @ H_T_mesh @ tag.mesh_T_tag
+    image = render(scene, H_T_mesh=H_T_mesh, seed=3, blur=1.0)
+    truth = true_camera_T_tag(scene, H_T_mesh)
     T = find_tag(image, cam, 0, size=SIZE, refine="photometric").camera_T_tag
     assert 1000 * np.linalg.norm(T[:3, 3] - truth[:3, 3]) < 1.0  # [mm]
     dR = T[:3, :3].T @ truth[:3, :3]
     assert np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))) < 0.5
     gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
     start = detect_tags(image, cam, size=SIZE, refine="edges")[0].corners
-    _, blur = refine_photometric(gray, start, tag.bitmap())
+    _, blur = refine_photometric(gray, start, Tag(0, SIZE).bitmap())
     assert abs(blur - 1.0) < 0.1  # [px]
 
 
@@ -111,20 +109,10 @@ def test_a_tag_blurred_by_one_and_a_half_pixels_is_found_in_a_sharpened_look(sce
     """Under 1.5 px of blur OpenCV's decoder misses the bits of the 25 px tag; detect_tags looks
     again in an unsharp-masked image and poses it within a millimetre (corners fitted on the image
     as it came). Planted bug caught: no second look (no tag found)."""
-    cam = scene["camera"]
     H_T_mesh = planar_motion(0.002, 0.002, 0.04) @ H_T_MESH
-    tag = Tag(0, SIZE, scene["mesh_T_tag"])
-    objects = [(scene["mesh"], scene["world_T_H"] @ H_T_mesh, tag)]
-    image = render_rgb(
-        cam,
-        np.linalg.inv(scene["world_T_cam"]),
-        scene["shapes"],
-        objects,
-        rng=np.random.default_rng(2),
-        blur=1.5,
-    )
-    truth = np.linalg.inv(scene["world_T_cam"]) @ scene["world_T_H"] @ H_T_mesh @ tag.mesh_T_tag
-    T = find_tag(image, cam, 0, size=SIZE, refine="photometric").camera_T_tag
+    image = render(scene, H_T_mesh=H_T_mesh, seed=2, blur=1.5)
+    truth = true_camera_T_tag(scene, H_T_mesh)
+    T = find_tag(image, scene["camera"], 0, size=SIZE, refine="photometric").camera_T_tag
     assert 1000 * np.linalg.norm(T[:3, 3] - truth[:3, 3]) < 1.0  # [mm]
 
 
