@@ -418,11 +418,9 @@ def _photometric_fit(gray, corners, bitmap, reach: float) -> tuple[np.ndarray, f
         W = np.stack([((wy @ m) * wx).sum(axis=1) for m in classes], axis=1)
         return W.reshape(len(pix), 4, 3).mean(axis=1), (G, wx, dwx, swx, wy, dwy, swy)
 
-    def model(x, derivatives=True):  # residuals (pixels) and their Jacobian (pixels, 12)
+    def model(x):  # residuals (pixels) and their Jacobian (pixels, 12)
         W, (G, wx, dwx, swx, wy, dwy, swy) = weights(x)
         r = W @ x[9:] - image
-        if not derivatives:
-            return r, None
         A = sum(level * m for level, m in zip(x[9:], classes, strict=True))  # the grey levels' map
         yA = wy @ A
         dm = np.c_[  # d model / d (x, y, sx, sy) per sub-pixel
@@ -441,12 +439,13 @@ def _photometric_fit(gray, corners, bitmap, reach: float) -> tuple[np.ndarray, f
             np.where(a < PHOTO_F_SCALE, 0.5 * a * a, PHOTO_F_SCALE * (a - 0.5 * PHOTO_F_SCALE)).sum()
         )
 
-    def start(blur):  # the corners given, a blur, and the grey levels that fit them best
+    def start(blur):  # the corners given, a blur, the grey levels that fit them best, the cost
         x = np.r_[c0.ravel(), np.log(blur**2 + 1.0 / 48.0), np.zeros(3)]
-        x[9:] = np.linalg.lstsq(weights(x)[0], image, rcond=None)[0]
-        return x
+        W = weights(x)[0]
+        x[9:] = np.linalg.lstsq(W, image, rcond=None)[0]
+        return cost(W @ x[9:] - image), x
 
-    x = min((start(b) for b in PHOTO_BLURS), key=lambda x: cost(model(x, derivatives=False)[0]))
+    x = min((start(b) for b in PHOTO_BLURS), key=lambda cx: cx[0])[1]
     r, J = model(x)
     damping, converged = 1e-3, False
     for _ in range(PHOTO_ITERATIONS):  # Levenberg-Marquardt on Huber-weighted normal equations
@@ -456,13 +455,12 @@ def _photometric_fit(gray, corners, bitmap, reach: float) -> tuple[np.ndarray, f
             step = np.linalg.solve(N + damping * np.diag(np.diag(N)), -b)
         except np.linalg.LinAlgError:
             return c0, float("nan")
-        r_new = model(x + step, derivatives=False)[0]
+        r_new, J_new = model(x + step)  # (its Jacobian serves the next step if it is taken)
         if np.isfinite(r_new).all() and cost(r_new) < cost(r):
-            x, damping = x + step, damping / 3.0
+            x, r, J, damping = x + step, r_new, J_new, damping / 3.0
             if np.abs(step[:8]).max() < PHOTO_TOLERANCE:
                 converged = True
                 break
-            r, J = model(x)
         else:
             damping *= 4.0
     c = x[:8].reshape(4, 2)
