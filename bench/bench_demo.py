@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dmg_executor.tag import DEFAULT_REFINE, REFINEMENTS
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULT = ROOT / "out" / "demo" / "result.json"
 RUNS = ROOT / "out" / "bench" / "demo"  # every run's result.json, by seed
@@ -36,7 +38,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--update-from-views", action="store_true", help="scripts/demo.py's flag of that name")
     ap.add_argument(
-        "--tag-refine", default="edges", choices=("photometric", "edges"), help="scripts/demo.py's"
+        "--tag-refine", default=DEFAULT_REFINE, choices=list(REFINEMENTS), help="scripts/demo.py's"
     )
     args = ap.parse_args()
     seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else list(range(args.runs))

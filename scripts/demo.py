@@ -59,6 +59,7 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
+from dmg_executor.tag import DEFAULT_REFINE, REFINEMENTS  # noqa: E402
 from dmg_msgs.action import ExecutePlan  # noqa: E402
 from dmg_msgs.srv import ManageGraphs, PlanInHand  # noqa: E402
 from dmg_planner.grasp import Grasp  # noqa: E402
@@ -307,8 +308,8 @@ def main() -> int:
         "with every replan: the planner updates its graph from the new view (executor_node's update_from_views)",
     )  # fmt: skip
     ap.add_argument(
-        "--tag-refine", default="edges", choices=("photometric", "edges"),
-        help="executor_node's tag_refine: the tag's corners by its bitmap fitted to the image, or by edge fits",
+        "--tag-refine", default=DEFAULT_REFINE, choices=list(REFINEMENTS),
+        help="executor_node's tag_refine: edge fits, or (photometric) the tag's bitmap fitted to the image",
     )  # fmt: skip
     args = ap.parse_args()
     t_start = time.perf_counter()
