@@ -13,9 +13,12 @@
    and executed fingertip paths on the completed hammer), errors.png (the error after each motion),
    graph.png (the grown graph), session/ (an MCAP bag of the session: depth, colour, camera_info,
    joint_states, the tag's poses, the action's feedback; Foxglove and dmg-play-bag open it) and
-   the nodes' logs.
+   the nodes' logs (--out puts all of it elsewhere).
 
-    .venv/bin/python scripts/demo.py [--seed S] [--no-bag]
+Ctrl-C or SIGTERM stops the nodes and still writes result.json (success false); should the demo
+itself be killed, each node gets SIGINT from the kernel (PR_SET_PDEATHSIG), so none outlives it.
+
+    .venv/bin/python scripts/demo.py [--seed S] [--no-bag] [--out DIR]
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
+from dmg_executor.launcher import die_with_parent  # noqa: E402
 from dmg_executor.tag import DEFAULT_REFINE, REFINEMENTS  # noqa: E402
 from dmg_msgs.action import ExecutePlan  # noqa: E402
 from dmg_msgs.srv import ManageGraphs, PlanInHand  # noqa: E402
@@ -80,10 +84,18 @@ def demo_task(width: float = 0.029, slide: float = -0.03, turn_deg: float = 20.0
 
 
 def start(name: str, *args: str) -> subprocess.Popen:
-    """Start a node or tool from its console script, logging to out/demo/<name>.log."""
+    """Start a node or tool from its console script, logging to out/demo/<name>.log; it gets SIGINT
+    should the demo die without stopping it."""
     log = open(OUT / f"{name}.log", "wb")  # noqa: SIM115 (the child process owns it)
     print(f"[demo] starting {name} (log: {log.name})")
-    return subprocess.Popen([str(BIN / name), *args], stdout=log, stderr=subprocess.STDOUT)
+    return subprocess.Popen(
+        [str(BIN / name), *args], stdout=log, stderr=subprocess.STDOUT, preexec_fn=die_with_parent()
+    )
+
+
+def interrupted(signum, _frame) -> None:
+    """SIGTERM as Ctrl-C: main's finally stops the nodes and writes the result."""
+    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 class Demo(Node):
@@ -299,6 +311,7 @@ def pictures(Po: PointCloud2, motions, Gi: Grasp, Gd: Grasp, log: list, final: G
 
 
 def main() -> int:
+    global OUT
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seed", type=int, default=0, help="the sim's slip and image-noise seed")
     ap.add_argument("--no-bag", action="store_true", help="do not record the session")
@@ -311,7 +324,10 @@ def main() -> int:
         "--tag-refine", default=DEFAULT_REFINE, choices=list(REFINEMENTS),
         help="executor_node's tag_refine: edge fits, or (photometric) the tag's bitmap fitted to the image",
     )  # fmt: skip
+    ap.add_argument("--out", type=Path, default=OUT, help="where the result, pictures, logs and bag go")
     args = ap.parse_args()
+    OUT = args.out.resolve()
+    signal.signal(signal.SIGTERM, interrupted)
     t_start = time.perf_counter()
     OUT.mkdir(parents=True, exist_ok=True)
     graph_dir = OUT / "graphs"
@@ -417,6 +433,10 @@ def main() -> int:
         )  # fmt: skip
         print(f"[demo] pictures: {OUT}/before.png, after.png, paths.png, errors.png, graph.png")
         return 0 if result_json["success"] else 1
+    except KeyboardInterrupt as e:
+        print(f"\n[demo] interrupted ({e or 'SIGINT'}): stopping the nodes")
+        result_json["interrupted"] = True
+        return 130
     finally:
         result_json["wall_s"] = time.perf_counter() - t_start
         for p in procs:  # the nodes first: nothing below may leave them running

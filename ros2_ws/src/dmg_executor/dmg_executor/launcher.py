@@ -180,7 +180,7 @@ def child_env(discovery_range: str, log_dir: Path) -> dict[str, str]:
     }
 
 
-def _die_with_parent():
+def die_with_parent():
     """preexec_fn: SIGINT to the node when dmg-launch dies (Linux), so no node outlives it."""
     if not sys.platform.startswith("linux"):
         return None
@@ -205,7 +205,7 @@ def start(spec: NodeSpec, argv: list[str], env: dict[str, str], log_dir: Path) -
     try:
         proc = subprocess.Popen(
             argv, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True, preexec_fn=_die_with_parent(),
+            start_new_session=True, preexec_fn=die_with_parent(),
         )  # fmt: skip
     except OSError as e:
         log.close()
