@@ -1,7 +1,7 @@
 """Closed loop against open loop: plans executed on the simulated YuMi with slip, errors from the sim's truth.
 
     nice .venv/bin/python bench/bench_closed_loop.py --tasks 21 --seed 0 [--objects gelatin_box,potted_meat_can,hammer]
-        [--exact] [--blur PX] [--json]
+        [--exact] [--blur PX] [--json] [--verbose] [--only 2,7]
 
 Each task (dmg_planner.tasks on a YCB stand-in, exact shape: Table I's generator, as bench_executor.py)
 is planned by the online DMG on the task's cloud and executed twice from the same start with the same
@@ -133,6 +133,9 @@ def main() -> None:
     )
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--verbose", action="store_true", help="print what the closed loop said per task")
+    ap.add_argument(
+        "--only", default="", help="only these task indices, e.g. 2,7 (the table's 'task' column)"
+    )
     args = ap.parse_args()
     names = args.objects.split(",")
     arms = DualArm.from_config()
@@ -140,14 +143,16 @@ def main() -> None:
     q0 = arms.configuration(right=HOLD_ARMS["right"], left=HOLD_ARMS["left"])
     per = [args.tasks // len(names) + (i < args.tasks % len(names)) for i in range(len(names))]
     tasks = [pt for name, n in zip(names, per, strict=True) for pt in push_tasks(name, n, args.seed)]
+    only = {int(k) for k in args.only.split(",") if k}
+    chosen = [(k, pt) for k, pt in enumerate(tasks) if not only or k in only]
     rows = []
-    for k, pt in enumerate(tqdm(tasks, desc="tasks")):
-        rows.append(run_task(ex, pt, q0, args.seed * 1000 + k, args))
+    for k, pt in tqdm(chosen, desc="tasks"):
+        rows.append({**run_task(ex, pt, q0, args.seed * 1000 + k, args), "index": k})
     print(
         "| object | task | status | open: held, err_p cm, err_o % | closed: held, err_p cm, err_o % (tag: cm, %) | motions | replans | corrections |"
     )
     print("|---|---|---|---|---|---|---|---|")
-    for i, r in enumerate(rows):
+    for r in rows:
         o, c = r.get("open"), r.get("closed")
         fo = f"{o['held']}, {o['err_p_cm']:.2f}, {o['err_o_pct']:.2f}" if o else ""
         fc = (
@@ -155,7 +160,7 @@ def main() -> None:
             if c else ""
         )  # fmt: skip
         extra = f"{c['motions']} | {c['replans']} | {c['corrections']}" if c else " | | "
-        print(f"| {r['name']} | {i} | {r['status']} {r.get('why', '')} | {fo} | {fc} | {extra} |")
+        print(f"| {r['name']} | {r['index']} | {r['status']} {r.get('why', '')} | {fo} | {fc} | {extra} |")
         if args.verbose and r.get("message"):
             print("   ", r["message"])
     detect = [t for r in rows if "closed" in r for t in r["closed"]["detect_ms"]]

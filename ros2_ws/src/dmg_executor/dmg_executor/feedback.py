@@ -301,19 +301,23 @@ def view_in_object_frame(
 
 
 def replanner(dmg, criterion: str = "shortest") -> Callable[[Grasp, Grasp], list[Motion]]:
-    """replan(G, Gd) -> M for run_closed_loop, in process: dmg's graph reused and grown, with held_start
-    as executor_node asks planner_node (G is held now: where the cloud blocks the gripper at its own
-    angle, the cloud is wrong there). PlannerError when no plan is found."""
-    from dmg_planner.planner import plan  # here: executor_node asks planner_node and never imports it
+    """replan(G, Gd) -> M for run_closed_loop, in process, as planner_node answers executor_node: dmg's
+    graph reused and grown (a graph grown afresh where it finds no path, planner.plan_reusing, kept
+    for the next replan), with held_start as executor_node asks (G is held now: where the cloud
+    blocks the gripper at its own angle, the cloud is wrong there). PlannerError when no plan is found."""
+    from dmg_planner.planner import plan_reusing  # here: executor_node asks planner_node, never imports it
 
+    graph = [dmg]
     replanning = replace(dmg.params, held_start=True)
 
     def replan(G: Grasp, Gd: Grasp) -> list[Motion]:
-        kept, dmg.params = dmg.params, replanning
+        d = graph[0]
+        kept, d.params = d.params, replanning
         try:
-            r = plan(dmg, G, Gd, criterion)
+            r, graph[0] = plan_reusing(d, G, Gd, criterion)
         finally:
-            dmg.params = kept
+            d.params = kept
+            graph[0].params = kept
         if not r.success:
             raise PlannerError(r.message)
         return r.motions

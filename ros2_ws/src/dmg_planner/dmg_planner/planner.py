@@ -192,6 +192,47 @@ def plan(
     return PlanResult(True, msg, motions, final, path.certainty, stats, path)
 
 
+def plan_reusing(
+    dmg: OnlineDMG,
+    Gi: Grasp,
+    Gd: Grasp,
+    criterion: str = "shortest",
+    t0: float | None = None,
+    budget_s: float | None = None,
+    cancelled=None,
+) -> tuple[PlanResult, OnlineDMG]:
+    """plan() on dmg, a graph grown for earlier requests, and where that finds no path (not stopped by
+    the budget or a cancel) plan() again on a graph grown afresh from this request's grasps on the same
+    cloud, gripper and parameters. Returns the result and the graph it comes from (dmg, or the fresh
+    graph when it found the path).
+
+    Beyond the paper, which grows a graph per request: a stored graph's nodes and components were
+    made from other starts, and growth through them makes no node near a stored one and never
+    expands a stored node again, so it can miss a path that growth from this start finds at once (a
+    grasp measured 5 mm deeper and 1 cm short of the goal: no path in 300 iterations on the stored
+    graph, a path in 3 on a fresh one). The fresh graph shares dmg's memo (the same cloud and
+    gripper); stats["regrown"] says whether it was used.
+    """
+    t0 = time.perf_counter() if t0 is None else t0
+    res = plan(dmg, Gi, Gd, criterion, t0=t0, budget_s=budget_s, cancelled=cancelled)
+    res.stats["regrown"] = False
+    if res.success or res.stats["stopped"] or not res.stats["reused"]:
+        return res, dmg
+    fresh = OnlineDMG(dmg.cloud, dmg.gripper, dmg.params)
+    fresh._memo = dmg._memo
+    again = plan(fresh, Gi, Gd, criterion, t0=t0, budget_s=budget_s, cancelled=cancelled)
+    again.stats["regrown"] = True
+    if not again.success:
+        res.message += f"; nor on a graph grown afresh from these grasps ({again.message})"
+        res.stats["time_s"] = again.stats["time_s"]
+        return res, dmg
+    again.message += (
+        f" (on a graph grown afresh from these grasps: the stored graph found no path in "
+        f"{res.stats['iterations']} iterations)"
+    )
+    return again, fresh
+
+
 def _no_path_message(dmg: OnlineDMG, st: GrowStats, budget_s: float | None, elapsed_s: float) -> str:
     """Why growth ended without a path: the budget, a cancel, an empty queue or max_it."""
     if st.stopped and budget_s is not None and elapsed_s > budget_s:

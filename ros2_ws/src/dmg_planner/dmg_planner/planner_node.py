@@ -50,7 +50,7 @@ from dmg_planner.graph_store import GraphStore
 from dmg_planner.grasp import Grasp
 from dmg_planner.markers import plan_markers
 from dmg_planner.params import FIELDS, STRUCTURAL, DMGParams, bounded, checked_value
-from dmg_planner.planner import new_dmg, plan, working_copy
+from dmg_planner.planner import new_dmg, plan_reusing, working_copy
 from dmg_planner.pointcloud2 import msg_to_cloud
 
 CRITERIA = {
@@ -264,13 +264,16 @@ class PlannerNode(Node):
             dmg = working_copy(stored) if cloud is None else stored.updated(cloud)
         dmg.params = params  # the request's overrides apply to this request only
         budget = self.node_settings().request_timeout_s
-        res = plan(dmg, Gi, Gd, criterion, t0=t0, budget_s=budget, cancelled=self.stopping.is_set)
+        # a stored graph that finds no path: a graph grown afresh from these grasps (plan_reusing)
+        res, dmg = plan_reusing(
+            dmg, Gi, Gd, criterion, t0=t0, budget_s=budget, cancelled=self.stopping.is_set
+        )
         dmg.params = kept
         if res.stats["stopped"]:
             res.message += (
                 f"; the stored graph of {object_id!r} is unchanged" if stored else "; nothing stored"
             )
-        elif stored is None or cloud is not None or res.stats["iterations"] > 0:
+        elif stored is None or cloud is not None or res.stats["iterations"] > 0 or res.stats["regrown"]:
             self.store.put(object_id, dmg)  # a plan that only reused the graph does not rewrite it
         fill_response(response, res)
         if res.success:
