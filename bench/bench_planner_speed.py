@@ -39,7 +39,7 @@ from dmg_planner.exceptions import PlannerError
 from dmg_planner.grasp import Grasp
 from dmg_planner.gripper import GripperModel
 from dmg_planner.params import DMGParams
-from dmg_planner.planner import new_dmg, plan, working_copy
+from dmg_planner.planner import new_dmg, plan, plan_reusing, working_copy
 from dmg_planner.tasks import make_tasks
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -110,7 +110,7 @@ def warm(args, gripper):
             runs.append(r)
             if r["success"] and not name.startswith("peer"):
                 t0 = time.perf_counter()
-                again = plan(working_copy(r["dmg"]), T.Gi, T.Gd, t0=t0)
+                again, _ = plan_reusing(working_copy(r["dmg"]), T.Gi, T.Gd, t0=t0)  # as planner_node
                 replans.append((again.stats["time_s"], again.success, again.stats["expansions"]))
             del r["dmg"], r["result"]
         everything += runs

@@ -246,8 +246,13 @@ def presses(dmg: OnlineDMG, pp: int, c: np.ndarray, t: np.ndarray, R: np.ndarray
     """Whether a pusher can press push point pp (at c from the grasp centre) all along the
     translation t with the gripper at R (GripperModel.pusher_can_push), its pad laid as the
     executor lays it (pad_normal) and with room there (pad_fits, shortcut.pad_room)."""
-    n = pad_normal(dmg.cloud, pp, t)
-    return dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]) and pad_room(dmg, pp, t)
+
+    def compute() -> bool:
+        n = pad_normal(dmg.cloud, pp, t)
+        return bool(dmg.gripper.pusher_can_push(c, t, n, R[:, 0], R[:, 2]) and pad_room(dmg, pp, t))
+
+    # (a replan on a stored graph presses the same pushes again: the key holds all it reads)
+    return dmg.memoized(("presses", int(pp), c.tobytes(), t.tobytes(), R.tobytes()), compute)
 
 
 def unpressable_edge(dmg: OnlineDMG, path: Path, motions: list[Motion], Gi: Grasp) -> tuple[int, int] | None:

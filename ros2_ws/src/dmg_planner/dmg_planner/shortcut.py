@@ -78,8 +78,8 @@ class _Angles:
         return axis_angle_matrix(self.u, phi) @ self.R0
 
     def bits(self, ok) -> int:
-        """A bit mask over the states from a bool per state."""
-        return sum(1 << s for s, v in enumerate(ok) if v)
+        """A bit mask over the states from a bool per state (bit s: state s)."""
+        return int.from_bytes(np.packbits(np.asarray(ok, bool), bitorder="little").tobytes(), "little")
 
     def of_bins(self, mask: np.ndarray, offset: int = 0) -> int:
         """States whose grid bin (rolled by offset) is set in a Theta grid mask."""
