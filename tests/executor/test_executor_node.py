@@ -389,3 +389,58 @@ def test_bad_executor_parameter_changes_are_refused_and_the_node_keeps_its_value
     assert got[0].type == ParameterType.PARAMETER_DOUBLE and got[0].double_value == 2.5
     assert got[1].string_value == "right"
     assert node.proc.poll() is None
+
+
+@pytest.mark.parametrize("publisher", [False, True])
+def test_a_stalled_clock_ends_a_wait_at_once_without_a_sim_and_later_with_one(publisher):
+    """executor_node's waits on the sim's clock (use_sim_time): with nothing publishing /clock a
+    clock that stands still for clock_stall_s ends the wait with that reason; while a node publishes
+    it (a sim starved of the CPU on a loaded machine, here one that keeps sending the same time) the
+    wait goes on, CLOCK_STALL_PUBLISHED times as long. Catches the publisher not counted (every such
+    start of the demo ended after 5 s) or a stalled sim waited for without end."""
+    import threading as th
+
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    from dmg_executor.exceptions import ExecutorError
+    from dmg_executor.executor_node import CLOCK_STALL_PUBLISHED, ExecutorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    overrides = [Parameter("use_sim_time", value=True), Parameter("clock_stall_s", value=0.5)]
+    node = ExecutorNode(context=context, parameter_overrides=overrides)
+    sim = Node("frozen_clock", context=context)
+    frozen = Clock()
+    frozen.clock.sec = 1000
+    if publisher:
+        pub = sim.create_publisher(Clock, "/clock", 10)
+        sim.create_timer(0.05, lambda: pub.publish(frozen))
+    spinner = MultiThreadedExecutor(num_threads=2, context=context)
+    spinner.add_node(node)
+    spinner.add_node(sim)
+    th.Thread(target=spinner.spin, daemon=True).start()
+    try:
+        if publisher:  # the frozen time has arrived, and the publisher is seen
+            deadline = time.monotonic() + 10
+            while (node.now() < 999 or node.count_publishers("/clock") == 0) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert node.now() == pytest.approx(1000.0)
+        t0 = time.monotonic()
+        with pytest.raises(ExecutorError) as e:
+            node._wait_for(lambda: None, wait_s=100.0, period=0.05)
+        waited = time.monotonic() - t0
+    finally:
+        spinner.shutdown()
+        node.destroy_node()
+        sim.destroy_node()
+        rclpy.shutdown(context=context)
+    assert "the clock stood still" in str(e.value)
+    if publisher:
+        assert "publish /clock: the sim is not stepping" in str(e.value)
+        assert waited >= CLOCK_STALL_PUBLISHED * 0.5
+    else:
+        assert "nothing publishes /clock" in str(e.value) and waited < 2.0

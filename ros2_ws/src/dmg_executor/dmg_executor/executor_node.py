@@ -29,8 +29,9 @@ motions count as planned (open loop), and the result says so.
 
 Time is the node's clock: with the simulated robot, run it with `use_sim_time` (sim_node's /clock),
 so that phases, gripper moves and image waits take the robot's time, however slowly a loaded machine
-runs the sim. A clock that stands still for `clock_stall_s` wall seconds (no sim) ends the goal
-with an error. A colour image counts as taken after the arms came to rest by its stamp.
+runs the sim. A clock that stands still for `clock_stall_s` wall seconds with nothing publishing
+/clock (no sim) ends the goal with an error; while a node publishes it (a sim starved of the CPU
+by a completion on a loaded machine) the wait goes on, up to CLOCK_STALL_PUBLISHED times as long. A colour image counts as taken after the arms came to rest by its stamp.
 
 Parameters are checked at the start (a bad one stops it with the reason and exit code 2) and on
 every change (refused with the reason; the topics, services and arms are read only).
@@ -79,6 +80,7 @@ T = TypeVar("T")
 ARMS_TOPIC = "/yumi_arms_controller/joint_trajectory"
 GRIPPER_TOPIC = "/yumi_gripper_{s}_controller/joint_trajectory"
 SEND_RATE = 50.0  # trajectory points per second sent to the controller
+CLOCK_STALL_PUBLISHED = 4  # with a /clock publisher, a stall ends a goal after this many clock_stall_s
 
 
 LOOP = (  # the parameters that are feedback.LoopSettings' (defaults its own; it checks them)
@@ -304,11 +306,18 @@ class ExecutorNode(Node):
                 return None
             if now != last:
                 last, last_wall = now, time.monotonic()
-            elif time.monotonic() - last_wall > float(self.p("clock_stall_s")):
-                raise ExecutorError(
-                    f"the clock stood still for {self.p('clock_stall_s')} s: use_sim_time is on "
-                    "but nothing publishes /clock (is sim_node running?)"
-                )
+            elif (stalled := time.monotonic() - last_wall) > (limit := float(self.p("clock_stall_s"))):
+                publishers = self.count_publishers("/clock")
+                if publishers == 0:
+                    raise ExecutorError(
+                        f"the clock stood still for {limit:g} s: use_sim_time is on "
+                        "but nothing publishes /clock (is sim_node running?)"
+                    )
+                if stalled > CLOCK_STALL_PUBLISHED * limit:  # a sim that is there but does not step
+                    raise ExecutorError(
+                        f"the clock stood still for {stalled:.0f} s although {publishers} node(s) "
+                        "publish /clock: the sim is not stepping"
+                    )
             time.sleep(period)
 
     # ---------- the action ----------
