@@ -1,7 +1,7 @@
 """Closed loop against open loop: plans executed on the simulated YuMi with slip, errors from the sim's truth.
 
     nice .venv/bin/python bench/bench_closed_loop.py --tasks 21 --seed 0 [--objects gelatin_box,potted_meat_can,hammer]
-        [--exact] [--blur PX] [--json] [--verbose] [--only 2,7]
+        [--exact] [--blur PX] [--json] [--verbose] [--only 2,7] [--loop NAME=VALUE]
 
 Each task (dmg_planner.tasks on a YCB stand-in, exact shape: Table I's generator, as bench_executor.py)
 is planned by the online DMG on the task's cloud and executed twice from the same start with the same
@@ -22,6 +22,7 @@ import json
 import time
 
 import numpy as np
+from bench_executor import settings_from
 from tqdm import tqdm
 
 from dmg_executor.arms import DualArm
@@ -86,7 +87,9 @@ def run_task(ex, pt, q0, slip_seed, args) -> dict:
             row.setdefault("render_s", []).append(t1 - t0)
 
     try:
-        loop = run_closed_loop(ex, sim, res.motions, T.Gi, T.Gd, cloud, sense, replanner(dmg), LoopSettings())
+        loop = run_closed_loop(
+            ex, sim, res.motions, T.Gi, T.Gd, cloud, sense, replanner(dmg), args.loop_settings
+        )
     except ExecutorError as e:
         return {**row, "status": "closed loop failed", "why": str(e)[:80]}
     tag_p, tag_o = grasp_errors(loop.reached, T.Gd)
@@ -136,7 +139,9 @@ def main() -> None:
     ap.add_argument(
         "--only", default="", help="only these task indices, e.g. 2,7 (the table's 'task' column)"
     )
+    ap.add_argument("--loop", action="append", default=[], metavar="NAME=VALUE", help="a LoopSettings field")
     args = ap.parse_args()
+    args.loop_settings = settings_from(LoopSettings, ap, "--loop", args.loop)
     names = args.objects.split(",")
     arms = DualArm.from_config()
     ex = Executor(arms)
