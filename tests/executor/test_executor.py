@@ -235,3 +235,27 @@ def test_the_planner_makes_no_push_whose_pad_would_lie_inside_the_object(setup):
             assert pad_fits(cloud, k, pad_normal(cloud, k, np.asarray(m.finger1) - G.g1)), m
             G = Grasp(m.finger1, m.finger2, G.q_wxyz)
     ex.plan(q0, res.motions, Gi, cloud)  # every push can be made
+
+
+def test_a_cloud_that_overlaps_the_holders_base_at_the_grasp_held_is_still_pushed(setup):
+    """A completed cloud a few mm too big reaches into the holding gripper's base at the grasp held
+    now (where the robot holds the object the real object is not): the plan's pushes are planned with
+    that overlap allowed, and only the holder's: the push moves the true box as planned. Catches the
+    start-of-motion check refusing it ("gripper_r_base_0 and object collide"), as it did a replan
+    from a measured grasp in the live demo, or an allowance that reaches other geometries."""
+    ex, shape, cloud, q0 = setup
+    blob = np.array([[x, y, -0.06] for x in (-0.004, 0.0, 0.004) for y in (-0.004, 0.0, 0.004)])
+    overlapping = ObjectCloud(
+        np.r_[cloud.points, blob], np.r_[cloud.normals, np.tile([0.0, 0.0, -1.0], (9, 1))]
+    )
+    ex.checker.set_object(overlapping.points, ex.holder)
+    assert ex.held_overlap(q0, GI) == {"gripper_r_base_0"}
+    assert (
+        ex.held_overlap(q0, GI) <= ex.holder_geometries and not ex.held_overlap(q0, GI) & ex.pusher_geometries
+    )
+    ex.checker.set_object(cloud.points, ex.holder)
+    assert ex.held_overlap(q0, GI) == frozenset()  # the box alone stays clear of the base
+    plan = ex.plan(q0, [slide(0.015, BOX[0] / 2, -1.0)], GI, overlapping)
+    sim = PushSim(ex.arms, shape, q0, np.eye(4), slip=SlipModel.exact())
+    assert len(ex.run(sim, plan)) == len(plan.phases)
+    assert sim.held and np.allclose(sim.grasp().g1, [0.015, -0.015, 0.0], atol=1e-3)

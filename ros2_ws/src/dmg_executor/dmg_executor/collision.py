@@ -88,6 +88,15 @@ class SceneChecker:
         self._broadphase: dict[int, object] = {}
         self.geom_data = self._data(frozenset(), None)
 
+    def allow_overlap(self, names: frozenset[str]) -> None:
+        """Let these robot geometry objects (the holder's, where the cloud overlaps it at the grasp
+        held now: Executor.held_overlap) touch the object from now on, beside the holder's finger
+        pads, until the next set_object."""
+        unknown = set(names) - {g.name for g in self.geom_model.geometryObjects}
+        if unknown:
+            raise ExecutorError(f"allowed names no geometry object of the robot: {sorted(unknown)}")
+        self._always_allowed = frozenset(self.finger_pads(self.holder)) | frozenset(names)
+
     def set_object_pose(self, tcp_T_points: np.ndarray) -> None:
         """Move the held object within the holding gripper without rebuilding it: the points given to
         set_object are now at tcp_T_points (4x4) in the tcp frame (e.g. the plan's next grasp)."""

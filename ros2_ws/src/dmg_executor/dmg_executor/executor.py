@@ -110,6 +110,12 @@ class Executor:
         self.pusher_geometries = {
             g.name for g in arms.collision_model.geometryObjects if g.parentJoint in joints
         }
+        held_by = {
+            arms.model.getJointId(n) for n in (*arms.arm(holder).joints, *arms.arm(holder).finger_joints)
+        }
+        self.holder_geometries = {
+            g.name for g in arms.collision_model.geometryObjects if g.parentJoint in held_by
+        }
 
     @classmethod
     def from_config(cls, **kwargs) -> Executor:
@@ -139,6 +145,7 @@ class Executor:
         phases: list[PhasePlan] = []
         world_T_O0 = world_T_O
         self.checker.set_object(cloud.points, self.holder)  # in O; placed at each grasp below
+        self.checker.allow_overlap(self.held_overlap(q, Gi))
         screen = HandScreen(self.checker, self.pusher, q)  # (the pusher's hand: the same all plan long)
         for p in pushes:
             self.checker.set_object_pose(np.linalg.inv(O_T_tcp(p.before)))
@@ -330,6 +337,17 @@ class Executor:
             if pairs:
                 raise CollisionError(pairs[0], waypoint=k)
 
+    def held_overlap(self, q: np.ndarray, G: Grasp) -> frozenset[str]:
+        """The holder's geometry objects that the cloud overlaps at the grasp G held now (q): where the
+        robot holds the object, the real object is not, so the cloud is wrong there (a completed side
+        a few mm too big; the planner's held_start reads a blocked initial grasp the same way). They
+        may keep touching the cloud while this grasp's plan runs; every other pair is checked."""
+        self.checker.allow_overlap(frozenset())
+        self.checker.set_object_pose(np.linalg.inv(O_T_tcp(G)))
+        return frozenset(
+            a for a, b in self.checker.colliding_pairs(q) if b == OBJECT and a in self.holder_geometries
+        )
+
     def park(self, robot: Robot, q_park: np.ndarray, grasp: Grasp) -> bool:
         """Bring the pusher back to its joints in q_park (e.g. where it waited at the start, out of the
         camera's view of the tag) by a joint-space transit, collision-checked with the object at
@@ -339,6 +357,7 @@ class Executor:
         idx = self.arms.arm(self.pusher).q_idx
         target[idx] = np.asarray(q_park, float)[idx]
         path = _transit(q, target)
+        self.checker.allow_overlap(self.held_overlap(q, grasp))  # (the holder stays where it is)
         self.checker.set_object_pose(np.linalg.inv(O_T_tcp(grasp)))
         try:
             self._check_collisions(path, frozenset())
