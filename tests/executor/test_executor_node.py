@@ -75,12 +75,21 @@ class Client:
         assert self.client.wait_for_server(timeout_sec=60), "executor_node's action did not appear"
         wait_for_joint_states(node)
         # wait_for_server sees the server from this side only; until the server has matched this
-        # client's response reader too, an answer can be lost (the lost-response race of ROS 2
-        # services, ros2/rmw_cyclonedds#187, ros2/rmw_fastrtps#467; a first goal once went
-        # unanswered for 30 s here on a loaded machine). A second of discovery before the first goal.
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.0:
-            node.test_executor.spin_once(timeout_sec=0.05)
+        # client's response readers too, an answer can be lost (the lost-response race of ROS 2
+        # services, ros2/rmw_cyclonedds#187, ros2/rmw_fastrtps#467; a first goal went unanswered for
+        # 30 s here on a loaded machine, even after a second of discovery). So goals without motions
+        # (refused at once: "the goal has no motions") until one is answered, accepted and finished.
+        for _ in range(12):
+            handle = self._answer(self.client.send_goal_async(ExecutePlan.Goal()), 5.0)
+            if handle is not None and self._answer(handle.get_result_async(), 5.0) is not None:
+                break
+        else:
+            raise AssertionError("executor_node answered none of 12 goals without motions")
+
+    def _answer(self, future, timeout: float):
+        """The future's result, or None when it is not done within timeout s."""
+        self.node.test_executor.spin_until_future_complete(future, timeout_sec=timeout)
+        return future.result() if future.done() else None
 
     def spin_until(self, future, timeout: float):
         self.node.test_executor.spin_until_future_complete(future, timeout_sec=timeout)
