@@ -21,6 +21,16 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
 
 
+def alive(pid: int) -> bool:
+    """Whether process pid runs (a zombie does not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    status = Path(f"/proc/{pid}/status")
+    return not (status.exists() and "\nState:\tZ" in status.read_text())
+
+
 @pytest.fixture(scope="session")
 def ros_domain() -> dict[str, str]:
     """The environment node processes run in: the test run's private domain, loopback only."""

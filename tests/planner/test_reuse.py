@@ -24,6 +24,24 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from demo import PARTIAL, demo_task  # noqa: E402  (the demo's task, defined once)
 
 
+def _scene():
+    """The true hammer's surface in the holding gripper's frame, the demo's Gi and Gd, and the
+    replan's start G, 1 cm along the slide."""
+    sim = HeldObjectSim()
+    T = sim.tcp_T_object
+    P, N = sim.shape.sample_surface(20000, rng=0)
+    truth = ObjectCloud(P @ T[:3, :3].T + T[:3, 3], N @ T[:3, :3].T)
+    Gi, Gd = demo_task()
+    return truth, Gi, Gd, Grasp(Gi.g1 + [-0.01, 0, 0], Gi.g2 + [-0.01, 0, 0], Gi.q_wxyz)
+
+
+def _described(motions) -> list:
+    """Each motion's type and its numbers (finger 1's end or the angle), to 1e-9."""
+    return [
+        (m.type, np.round(m.finger1 if m.type == "translation" else m.angle, 9).tolist()) for m in motions
+    ]
+
+
 def _worn_out_graph(cloud: ObjectCloud, Gi: Grasp, Gd: Grasp):
     """The demo task's graph, then what a stored graph can come to around a new start: every node
     expanded already and its edges dropped (pushes no pusher could press from earlier starts)."""
@@ -39,13 +57,8 @@ def _worn_out_graph(cloud: ObjectCloud, Gi: Grasp, Gd: Grasp):
 def test_a_stored_graph_without_a_path_from_a_new_start_is_grown_afresh():
     """Catches: plan_reusing answering with the stored graph's failure (no fallback), a fallback that
     loses the request's parameters, or a fresh graph's plan that is not the plan a new graph gives."""
-    sim = HeldObjectSim()
-    T = sim.tcp_T_object
-    P, N = sim.shape.sample_surface(20000, rng=0)
-    truth = ObjectCloud(P @ T[:3, :3].T + T[:3, 3], N @ T[:3, :3].T)
-    Gi, Gd = demo_task()
+    truth, Gi, Gd, G = _scene()
     stored = _worn_out_graph(truth, Gi, Gd)
-    G = Grasp(Gi.g1 + [-0.01, 0, 0], Gi.g2 + [-0.01, 0, 0], Gi.q_wxyz)  # 1 cm along the slide
 
     alone = plan(working_copy(stored), G, Gd, "certainty")
     assert not alone.success  # the stored graph alone has no path from G
@@ -55,11 +68,7 @@ def test_a_stored_graph_without_a_path_from_a_new_start_is_grown_afresh():
     assert "grown afresh" in res.message
     assert graph.params == stored.params and len(graph.nodes) < len(stored.nodes)
     new = plan(new_dmg(truth, stored.params), G, Gd, "certainty")
-    assert [
-        (m.type, np.round(m.finger1 if m.type == "translation" else m.angle, 9).tolist()) for m in res.motions
-    ] == [
-        (m.type, np.round(m.finger1 if m.type == "translation" else m.angle, 9).tolist()) for m in new.motions
-    ]
+    assert _described(res.motions) == _described(new.motions)
     rr = replay(truth, GripperModel.from_config(), G, Gd, res.motions)
     assert rr.valid, rr.problems
 
@@ -75,11 +84,7 @@ def test_planner_node_answers_from_a_graph_grown_afresh_and_stores_it(launch_nod
     from dmg_planner.graph_file import write_graph
     from dmg_planner.planner_node import grasp_to_msg
 
-    sim = HeldObjectSim()
-    T = sim.tcp_T_object
-    P, N = sim.shape.sample_surface(20000, rng=0)
-    truth = ObjectCloud(P @ T[:3, :3].T + T[:3, 3], N @ T[:3, :3].T)
-    Gi, Gd = demo_task()
+    truth, Gi, Gd, G = _scene()
     stored = _worn_out_graph(truth, Gi, Gd)
     (tmp_path / "exports").mkdir()
     with open(tmp_path / "exports" / "hammer.dmg.npz", "wb") as f:
@@ -90,7 +95,6 @@ def test_planner_node_answers_from_a_graph_grown_afresh_and_stores_it(launch_nod
     )
     load = ManageGraphs.Request(operation=ManageGraphs.Request.LOAD, object_id="hammer", path="hammer")
     assert call(ManageGraphs, graphs_srv, load).success
-    G = Grasp(Gi.g1 + [-0.01, 0, 0], Gi.g2 + [-0.01, 0, 0], Gi.q_wxyz)
     req = PlanInHand.Request(object_id="hammer", criterion=PlanInHand.Request.CRITERION_CERTAINTY)
     req.initial_grasp, req.desired_grasp = grasp_to_msg(G), grasp_to_msg(Gd)
     answer = call(PlanInHand, plan_srv, req)

@@ -13,18 +13,10 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import alive
 
 ROOT = Path(__file__).resolve().parents[2]
 NODES = {"sim_node", "perception_node", "planner_node", "executor_node"}
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    status = Path(f"/proc/{pid}/status")
-    return not (status.exists() and "\nState:\tZ" in status.read_text())
 
 
 def children(pid: int) -> dict[int, str]:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import alive
 
 from dmg_executor.launcher import NODES
 
@@ -238,15 +239,6 @@ def dmg_launch(ros_domain, tmp_path):
     yield run
     for launch in made:
         launch.close()
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    status = Path(f"/proc/{pid}/status")
-    return not (status.exists() and "\nState:\tZ" in status.read_text())
 
 
 def processes_in_sessions(sids: set[int]) -> list[int]:

@@ -104,18 +104,13 @@ class Executor:
         self.checker = checker or SceneChecker(arms, holder=holder)
         self.settings = settings or PushSettings()
         self.pusher_pads = frozenset(self.checker.finger_pads(pusher))
-        joints = {
-            arms.model.getJointId(n) for n in (*arms.arm(pusher).joints, *arms.arm(pusher).finger_joints)
-        }
-        self.pusher_geometries = {
-            g.name for g in arms.collision_model.geometryObjects if g.parentJoint in joints
-        }
-        held_by = {
-            arms.model.getJointId(n) for n in (*arms.arm(holder).joints, *arms.arm(holder).finger_joints)
-        }
-        self.holder_geometries = {
-            g.name for g in arms.collision_model.geometryObjects if g.parentJoint in held_by
-        }
+
+        def carried_by(side: str) -> set[str]:  # the geometry objects on one arm's joints and fingers
+            arm = arms.arm(side)
+            joints = {arms.model.getJointId(n) for n in (*arm.joints, *arm.finger_joints)}
+            return {g.name for g in arms.collision_model.geometryObjects if g.parentJoint in joints}
+
+        self.pusher_geometries, self.holder_geometries = carried_by(pusher), carried_by(holder)
 
     @classmethod
     def from_config(cls, **kwargs) -> Executor:
@@ -341,7 +336,8 @@ class Executor:
         """The holder's geometry objects that the cloud overlaps at the grasp G held now (q): where the
         robot holds the object, the real object is not, so the cloud is wrong there (a completed side
         a few mm too big; the planner's held_start reads a blocked initial grasp the same way). They
-        may keep touching the cloud while this grasp's plan runs; every other pair is checked."""
+        may keep touching the cloud while this grasp's plan runs; every other pair is checked. Leaves
+        the checker's object placed at G, with no overlap allowed."""
         self.checker.allow_overlap(frozenset())
         self.checker.set_object_pose(np.linalg.inv(O_T_tcp(G)))
         return frozenset(
@@ -357,8 +353,7 @@ class Executor:
         idx = self.arms.arm(self.pusher).q_idx
         target[idx] = np.asarray(q_park, float)[idx]
         path = _transit(q, target)
-        self.checker.allow_overlap(self.held_overlap(q, grasp))  # (the holder stays where it is)
-        self.checker.set_object_pose(np.linalg.inv(O_T_tcp(grasp)))
+        self.checker.allow_overlap(self.held_overlap(q, grasp))  # (the holder stays; the object at grasp)
         try:
             self._check_collisions(path, frozenset())
             traj = time_parametrize(
