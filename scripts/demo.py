@@ -327,9 +327,12 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=OUT, help="where the result, pictures, logs and bag go")
     args = ap.parse_args()
     OUT = args.out.resolve()
+    try:  # before any node starts
+        OUT.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        ap.error(f"--out {OUT}: {e.strerror or e}")
     signal.signal(signal.SIGTERM, interrupted)
     t_start = time.perf_counter()
-    OUT.mkdir(parents=True, exist_ok=True)
     graph_dir = OUT / "graphs"
     shutil.rmtree(graph_dir, ignore_errors=True)
     shutil.rmtree(OUT / "session", ignore_errors=True)

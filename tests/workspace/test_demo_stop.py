@@ -79,3 +79,15 @@ def test_a_killed_demo_leaves_no_node_running(demo):
     proc.kill()
     proc.wait()
     wait_until(lambda: not any(alive(p) for p in nodes), "every node gone after the demo was killed", 30)
+
+
+def test_an_out_folder_that_cannot_be_made_is_refused_before_any_node_starts(ros_domain, tmp_path):
+    """--out under a file: exit 2 with the reason, and no node started (catches a traceback after the
+    nodes were up)."""
+    (tmp_path / "file").write_text("")
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "demo.py"), "--out", str(tmp_path / "file" / "demo")],
+        env=ros_domain, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 2 and "--out" in r.stderr and "Not a directory" in r.stderr, r.stderr
+    assert "starting" not in r.stdout
