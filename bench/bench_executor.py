@@ -102,8 +102,17 @@ def run_task(ex: Executor, pt, q0, slip, rows: list, push_ms: list, gripper=None
 def settings_from(cls, ap: argparse.ArgumentParser, flag: str, pairs: list[str]):
     """cls (a settings dataclass: PushSettings, LoopSettings) with the fields of `flag` NAME=VALUE
     pairs, each of its field's own type; a bad name or value is the parser's error."""
+
+    def value(k: str, v: str):
+        kind = type(getattr(cls, k))
+        if kind is bool:  # (bool("false") is True)
+            if v.lower() not in ("1", "true", "yes", "0", "false", "no"):
+                raise ValueError(f"{k}={v!r}: true or false expected")
+            return v.lower() in ("1", "true", "yes")
+        return kind(v)
+
     try:
-        return cls(**{k: type(getattr(cls, k))(v) for k, _, v in (x.partition("=") for x in pairs)})
+        return cls(**{k: value(k, v) for k, _, v in (x.partition("=") for x in pairs)})
     except (AttributeError, TypeError, ValueError, ExecutorError) as e:
         ap.error(f"{flag}: {e}")
 

@@ -3,6 +3,8 @@ open loop leaves (feedback.run_closed_loop, TagGrasp, sim.TagView)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from tag_scene import H_T_MESH
@@ -147,7 +149,8 @@ def test_a_measurement_far_off_the_plan_is_looked_at_again_and_otherwise_not_bel
             return Grasp(G.g1 + [0.05, 0, 0], G.g2 + [0.05, 0, 0], G.q_wxyz)
         return G
 
-    loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, flipping, replanner(dmg))
+    settings = LoopSettings(push_on=False)  # (push_on looks at the end of each push too)
+    loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, flipping, replanner(dmg), settings)
     assert loop.measured and loop.replans == 0 and "not believed" in loop.message, loop.message
     assert len(looks) == 2 * loop.motions_done
     assert grasp_errors(loop.reached, GD)[0] < 0.002
@@ -234,6 +237,18 @@ def test_a_new_view_comes_into_the_object_frame_with_the_measured_grasp(setup):
     assert not np.allclose(P_H, cloud.points, atol=1e-3)  # the view itself is elsewhere
 
 
+def _late_box():
+    """The planner's cloud of the box with its pushed end 6 mm beyond the true one, its graph and the
+    first plan of the 2 cm slide on it."""
+    longer = make_box(BOX[0], BOX[1] + 0.006, BOX[2])  # the mesh's y is the object's x
+    P, N = longer.sample_surface(8000, rng=0)
+    cloud = ObjectCloud(P @ H_T_MESH[:3, :3].T + H_T_MESH[:3, 3] + [0.003, 0.0, 0.0], N @ H_T_MESH[:3, :3].T)
+    dmg = new_dmg(cloud)
+    first = plan(dmg, GI, GD, "shortest")
+    assert first.success, first.message
+    return cloud, dmg, first.motions
+
+
 def test_a_push_that_meets_the_object_late_is_learned_and_the_correction_lengthened(setup):
     """The planner's cloud has the box's pushed end 6 mm beyond the true one (as a completed end
     lies 5 to 9 mm off on the recorded hammer frames): the 2 cm slide meets the real box 6 mm late
@@ -242,22 +257,39 @@ def test_a_push_that_meets_the_object_late_is_learned_and_the_correction_lengthe
     there, ending within its 2 mm goal tolerance; with the learning off (offset_reach_m 0) it stays
     about 6 mm short. Catches the offset not learned, not applied, or applied with the wrong sign."""
     ex, shape, _, q0, _, _ = setup
-    longer = make_box(BOX[0], BOX[1] + 0.006, BOX[2])  # the mesh's y is the object's x
-    P, N = longer.sample_surface(8000, rng=0)
-    cloud = ObjectCloud(P @ H_T_MESH[:3, :3].T + H_T_MESH[:3, 3] + [0.003, 0.0, 0.0], N @ H_T_MESH[:3, :3].T)
-    dmg = new_dmg(cloud)
-    first = plan(dmg, GI, GD, "shortest")
-    assert first.success, first.message
+    cloud, dmg, motions = _late_box()
     ends = {}
-    for reach in (0.015, 0.0):
+    for reach in (0.015, 0.0):  # (push_on off: it would close the gap before the correction)
         sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
-        settings = LoopSettings(offset_reach_m=reach)
-        loop = run_closed_loop(ex, sim, first.motions, GI, GD, cloud, sim.grasp, replanner(dmg), settings)
+        settings = LoopSettings(offset_reach_m=reach, push_on=False)
+        loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, sim.grasp, replanner(dmg), settings)
         assert sim.held and loop.measured, loop.message
         ends[reach] = grasp_errors(sim.grasp(), GD)[0]
         if reach:
             assert loop.corrections >= 1 and "later than the cloud said" in loop.message, loop.message
     assert ends[0.015] < 0.002 and ends[0.0] > 0.004, ends
+
+
+def test_a_slide_measured_short_with_the_pusher_on_the_object_is_pushed_on(setup):
+    """The box's pushed end lies 6 mm beyond the true one in the planner's cloud: the 2 cm slide meets
+    the real box 6 mm late. Measured at the end of the push, with the pad still on the box, it is
+    pushed on by the 6 mm it lacks before the pad lets go (Executor.push_on): the grasp ends within
+    the 2 mm goal tolerance without a corrective push (no correction, no replan; the offset
+    learning off, so that only pushing on can close the gap). With push_on off it ends about 6 mm
+    short. Catches a push-on in the wrong direction, by the wrong distance, from the planned instead
+    of the measured grasp, or one that never runs."""
+    ex, shape, _, q0, _, _ = setup
+    cloud, dmg, motions = _late_box()
+    ends, loops = {}, {}
+    for on in (True, False):
+        sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
+        settings = LoopSettings(offset_reach_m=0.0, push_on=on, max_corrections=0, max_replans=0)
+        loops[on] = run_closed_loop(ex, sim, motions, GI, GD, cloud, sim.grasp, replanner(dmg), settings)
+        assert sim.held and loops[on].measured, loops[on].message
+        ends[on] = grasp_errors(sim.grasp(), GD)[0]
+    assert "1 translations pushed on" in loops[True].message, loops[True].message
+    assert "pushed on" not in loops[False].message, loops[False].message
+    assert ends[True] < 0.002 and ends[False] > 0.004, ends
 
 
 def test_the_learned_offset_lengthens_a_push_by_what_its_own_point_needs():
@@ -454,6 +486,37 @@ def test_a_rotation_left_in_the_plan_in_hand_turns_to_the_planned_orientation(se
     assert sim.held and loop.motions_done == len(plan_in_hand), loop.message
     assert "replans failed" in loop.message, loop.message
     assert grasp_errors(sim.grasp(), rotated)[1] < 1.0, (grasp_errors(sim.grasp(), rotated), loop.message)
+
+
+def test_a_replan_longer_than_the_plan_in_hand_by_two_motions_is_not_taken(setup):
+    """40 % of the slide slips away, so the loop asks for a replan with a 15 degree turn still in hand.
+    A planner stand-in answers with the real plan's slide cut into three pushes along the same line
+    (a plan two motions longer than the turn left in hand plus one: as a replan from a few mm off can
+    come back with a detour, each motion adding its own error). The loop does not take it and goes on
+    with the plan in hand from the measured grasp (its turn, then no correction of that length
+    either). Catches a replan taken whatever its length (the loop would run 4 or more motions)."""
+    ex, shape, cloud, q0, dmg, motions = setup
+    turn = np.radians(15.0)
+    rotated = Grasp(GD.g1, GD.g2, [np.cos(turn / 2), 0.0, np.sin(turn / 2), 0.0])
+    real, asked = replanner(dmg), []
+
+    def detour(G, Gd):
+        M = list(real(G, Gd))
+        assert M[0].type == "translation", M  # (the real replan slides first)
+        t = np.asarray(M[0].finger1) - G.g1
+        cut = [
+            replace(M[0], finger1=M[0].finger1 - (1 - f) * t, finger2=M[0].finger2 - (1 - f) * t)
+            for f in (1 / 3, 2 / 3, 1.0)
+        ]
+        asked.append(len(M) + 2)
+        return [*cut, *M[1:]]
+
+    sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel(**SLIP))
+    plan_in_hand = [*motions, Motion("rotation", angle=turn)]
+    loop = run_closed_loop(ex, sim, plan_in_hand, GI, rotated, cloud, sim.grasp, detour, LoopSettings())
+    assert sim.held and asked, loop.message
+    assert loop.replans == 0 and loop.motions_done == len(plan_in_hand), loop.message
+    assert "more than 2" in loop.message, loop.message
 
 
 def test_the_tag_is_glued_clear_of_the_fingers_at_the_desired_grasp():

@@ -14,7 +14,7 @@ from __future__ import annotations
 import itertools
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -332,6 +332,30 @@ class Executor:
             if pairs:
                 raise CollisionError(pairs[0], waypoint=k)
 
+    def push_on(
+        self, q: np.ndarray, p: Push, rest: list[PhasePlan], extra: float, G_now: Grasp
+    ) -> list[PhasePlan]:
+        """The phases that push a translation p `extra` [m] further, from q, where its push phase ended
+        with the pusher still on the object and the grasp measured at G_now: the push continued along
+        its direction (the pad on the object, which it carries from G_now), then `rest` (p's own
+        release and retreat) moved by the same, each solved by IK from q and collision-checked as
+        plan() checks them. Raises PushPlanningError (nothing to run: rest as planned stays valid)."""
+        if p.type != MotionType.TRANSLATION or not extra > 0:
+            raise PushPlanningError(
+                p.index, Phase.PUSH.value, "only a translation is pushed on, by a positive distance"
+            )
+        world_T_O = self.arms.tcp_pose(q, self.holder) @ np.linalg.inv(O_T_tcp(p.before))  # the holder stays
+        shift = extra * (world_T_O[:3, :3] @ p.direction_O)
+        T = self.arms.tcp_pose(q, self.pusher)
+        steps = max(1, int(np.ceil(extra / self.settings.step)))
+        targets = {Phase.PUSH: [{self.pusher: _moved(T, shift * (i / steps))} for i in range(1, steps + 1)]}
+        for ph in rest:
+            targets[ph.phase] = [
+                {self.pusher: _moved(self.arms.tcp_pose(qk, self.pusher), shift)} for qk in ph.path
+            ]
+        self.checker.allow_overlap(self.held_overlap(q, G_now))
+        return self._solve_phases(q, replace(p, before=G_now), targets, None)
+
     def held_overlap(self, q: np.ndarray, G: Grasp) -> frozenset[str]:
         """The holder's geometry objects that the cloud overlaps at the grasp G held now (q): where the
         robot holds the object, the real object is not, so the cloud is wrong there (a completed side
@@ -409,6 +433,13 @@ def _densified(path: np.ndarray, step: float) -> np.ndarray:
         k = max(1, int(np.ceil(np.max(np.abs(b - a)) / step)))
         out.append(a + (b - a) * (np.arange(1, k + 1) / k)[:, None])
     return np.concatenate(out)
+
+
+def _moved(T: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """The pose T translated by shift (world)."""
+    out = np.array(T, float)
+    out[:3, 3] += shift
+    return out
 
 
 def _transit(q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:

@@ -22,7 +22,11 @@ corrected from there (issue 13).
   longer. A replan or correction that cannot be planned or pushed is asked again with nearer
   targets the pushes can serve (`targets`: the desired grasp at the depth held, or on the line of a
   slide along the held face or an earlier push), and a plan of more than `short_plan` motions is
-  taken only when no target gives a shorter one (`_replanned`); a longer correction is not taken.
+  taken only when no target gives a shorter one (`_replanned`); a longer correction is not taken,
+  nor a replan with more than one motion more than what is left of the plan in hand (then the plan
+  in hand goes on from the measured grasp).
+  A translation is measured at the end of its push too, the pusher still on the object, and one
+  that slid the grasp less than planned is pushed on by what it lacks (`push_on`, `_pushed_on`).
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ import numpy as np
 
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import ExecutionPlan, Executor, PhasePlan, Robot
-from dmg_executor.push import O_T_tcp, grasp_after
+from dmg_executor.push import O_T_tcp, Phase, grasp_after
 from dmg_executor.tag import (
     DEFAULT_REFINE,
     REFINEMENTS,
@@ -86,6 +90,12 @@ class LoopSettings:
     # a replan or correction of at most this many motions is taken at once; a longer replan only when no
     # other target (keep_depth_m, keep_line_m) gives a shorter plan, a longer correction never
     short_plan: int = 2
+    # a translation is measured with the pusher still on the object at the end of its push, and one that
+    # slid the grasp less than planned (by more than replan_tol_m, at most offset_max_m) is pushed on by
+    # what it lacks before the pad lets go (Executor.push_on): a completed end a few mm beyond the true
+    # one is met late, and a corrective push later starts again from the standoff, beside a holder
+    # the slide has brought nearer
+    push_on: bool = True
 
     def __post_init__(self):
         for name in ("replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct"):
@@ -441,6 +451,42 @@ def _pushes(
     return ex.plan(robot.joint_positions(), motions, G, cloud), m0
 
 
+def _pushed_on(
+    ex: Executor,
+    robot: Robot,
+    sense: Callable[[], Grasp],
+    push,
+    rest: list[PhasePlan],
+    before: Grasp,
+    planned: Grasp,
+    run0: Motion,
+    s: LoopSettings,
+) -> tuple[list[PhasePlan], ContactOffset | None, float]:
+    """(phases, offset, distance): the release and retreat of a translation whose push phase has just
+    run from `before`, the pusher still on the object, measured now: pushed on first (Executor.push_on)
+    by what the grasp's slide lacks of the one planned to `planned`, when that is more than
+    s.replan_tol_m and at most s.offset_max_m, and the object has not turned off the planned
+    orientation by more than s.replan_tol_pct (a pad pressing an end off its middle turns it, and
+    more so the further it pushes); the travel the push lost before it met the object
+    (ContactOffset) and the distance pushed on (0: rest as planned; not measured, or not short)."""
+    G, measured, _ = _measure(sense, planned, s)
+    if not measured:
+        return rest, None, 0.0
+    t = (planned.g1 + planned.g2 - before.g1 - before.g2) / 2
+    run = float(np.linalg.norm(t))
+    if run < 1e-9:
+        return rest, None, 0.0
+    short = float((planned.g1 + planned.g2 - G.g1 - G.g2) / 2 @ (t / run))
+    lost = ContactOffset.of(run0, before, G, s)
+    turned = grasp_errors(G, planned)[1] > s.replan_tol_pct  # the pad turns the object: on, it turns more
+    if turned or not s.replan_tol_m < short <= s.offset_max_m:
+        return rest, lost, 0.0
+    try:
+        return ex.push_on(robot.joint_positions(), push, rest, short, G), lost, short
+    except ExecutorError:
+        return rest, lost, 0.0
+
+
 def _other_parks(ex: Executor, q_rest: np.ndarray, s: LoopSettings) -> list[np.ndarray]:
     """Where else the pusher can wait when the tag is not seen with it parked at q_rest: its first
     two joints turned by +-s.park_turn [rad] in turn (the arm swung aside or raised; robot-agnostic,
@@ -493,7 +539,7 @@ def run_closed_loop(
     G, measured, remaining, stage = Gi, False, list(motions), "plan"
     done, replans, corrections, reports, message = 0, 0, 0, [], ""
     replan_failures: list[str] = []
-    outliers = 0
+    outliers = pushes_on = 0
     offset: ContactOffset | None = None  # the last translation's lost travel (LoopSettings.offset_reach_m)
     ready: tuple[ExecutionPlan, Motion] | None = None  # the pushes of a replan, planned when it was checked
     pushed: list[np.ndarray] = []  # where the last 3 distinct translations slid the grasp (keep_line_m)
@@ -534,13 +580,23 @@ def run_closed_loop(
             if on_phase is not None:
                 on_phase(index, total, ph)
 
+        planned = grasp_after(G, m0)  # where m0 itself leads
+        split = next((i + 1 for i, ph in enumerate(first) if ph.phase == Phase.PUSH), len(first))
+        head, tail = (first[:split], first[split:]) if s.push_on and m0.type == "translation" else (first, [])
+        in_contact: ContactOffset | None = None
         ran = ex.run(
-            robot, ExecutionPlan(ep.pushes[:1], first, ep.q_start, ep.world_T_O), feedback, should_stop
+            robot, ExecutionPlan(ep.pushes[:1], head, ep.q_start, ep.world_T_O), feedback, should_stop
         )
-        if len(ran) < len(first):
+        if len(ran) == len(head) and tail:  # the pusher still on the object: measured, pushed on if short
+            tail, in_contact, more = _pushed_on(ex, robot, sense, ep.pushes[0], tail, G, planned, run0, s)
+            pushes_on += more > 0
+            ran += ex.run(
+                robot, ExecutionPlan(ep.pushes[:1], tail, ep.q_start, ep.world_T_O), feedback, should_stop
+            )
+        if len(ran) < len(head) + len(tail):
             stopped = f"stopped after {done} motions"
             return LoopResult(G, measured, done, replans, corrections, True, stopped, reports, len(remaining))
-        m, before, planned = remaining.pop(0), G, grasp_after(G, m0)  # where m0 itself leads
+        m, before = remaining.pop(0), G
         done += 1
         slid = (planned.g1 + planned.g2 - before.g1 - before.g2) / 2  # the grasp centre's slide
         if m0.type == "translation" and np.linalg.norm(slid) > 1e-6:
@@ -555,8 +611,8 @@ def run_closed_loop(
                 if measured or rejected:
                     break
         outliers += rejected
-        if measured and s.offset_reach_m > 0:
-            offset = ContactOffset.of(run0, before, G, s) or offset
+        if measured and s.offset_reach_m > 0:  # (pushed on: what the push lost before it was pushed on)
+            offset = in_contact or ContactOffset.of(run0, before, G, s) or offset
         dev = grasp_errors(G, planned)
         report = MotionReport(
             index, m.type, stage, planned, G if measured else None, *dev, *grasp_errors(G, Gd)
@@ -568,8 +624,9 @@ def run_closed_loop(
         if remaining and measured and off and replans < s.max_replans:
             try:
                 snapped = onto_cloud(G, cloud)
+                longest = max(s.short_plan, len(remaining) + 1)  # a detour risks more than the plan in hand
                 new, ready = _replanned(
-                    ex, robot, replan, snapped, Gd, cloud, offset, s, pushed
+                    ex, robot, replan, snapped, Gd, cloud, offset, s, pushed, at_most=longest
                 )  # can be made
                 remaining, stage, G = new, "replan", snapped
                 replans += 1
@@ -586,6 +643,8 @@ def run_closed_loop(
     )
     if replan_failures:
         summary += f"; {len(replan_failures)} replans failed (last: {replan_failures[-1][:200]})"
+    if pushes_on:
+        summary += f"; {pushes_on} translations pushed on"
     if offset is not None and offset.lost > 0.001:
         summary += f"; the last push met the object {1000 * offset.lost:.1f} mm later than the cloud said"
     if outliers:
