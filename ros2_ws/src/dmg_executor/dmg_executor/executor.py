@@ -150,14 +150,14 @@ class Executor:
                     p.index, "approach", f"at the start of the motion {pairs[0][0]} and {pairs[0][1]} collide"
                 )
             screen.start_at(q)
-            planned = self._plan_push(q, world_T_O, p, cloud, screen)
+            planned = self._plan_push(q, world_T_O, p, screen)
             phases += planned
             q = planned[-1].path[-1]
             world_T_O = self.arms.tcp_pose(q, self.holder) @ np.linalg.inv(O_T_tcp(p.after))
         return ExecutionPlan(pushes, phases, np.array(q0, float), world_T_O0)
 
     def _plan_push(
-        self, q: np.ndarray, world_T_O: np.ndarray, p: Push, cloud: ObjectCloud, screen: HandScreen
+        self, q: np.ndarray, world_T_O: np.ndarray, p: Push, screen: HandScreen
     ) -> list[PhasePlan]:
         """The phases of one push, trying its contacts, then (rotations) the holder turning or the pusher
         turning the object, then the pusher orientations, in turn: first with a joint-space transit to
@@ -193,7 +193,7 @@ class Executor:
                 holder_turns = turn_holder and c.type == MotionType.ROTATION
                 try:
                     self._screen(screen, world_T_H, c, targets, turn_path if holder_turns else None)
-                    return self._solve_phases(q, c, targets, cloud, cartesian)
+                    return self._solve_phases(q, c, targets, cartesian)
                 except PushPlanningError as e:
                     tried.append(e)
         if not tried:
@@ -243,7 +243,7 @@ class Executor:
                 )
 
     def _solve_phases(
-        self, q: np.ndarray, p: Push, targets: dict, cloud: ObjectCloud, cartesian: bool = False
+        self, q: np.ndarray, p: Push, targets: dict, cartesian: bool = False
     ) -> list[PhasePlan]:
         """IK and collision checks of every phase (the object where the plan has it in the holder:
         before the push until contact, after it from the release on), then their trajectories (only
@@ -354,7 +354,7 @@ class Executor:
                 {self.pusher: _moved(self.arms.tcp_pose(qk, self.pusher), shift)} for qk in ph.path
             ]
         self.checker.allow_overlap(self.held_overlap(q, G_now))
-        return self._solve_phases(q, replace(p, before=G_now), targets, None)
+        return self._solve_phases(q, replace(p, before=G_now), targets)
 
     def held_overlap(self, q: np.ndarray, G: Grasp) -> frozenset[str]:
         """The holder's geometry objects that the cloud overlaps at the grasp G held now (q): where the

@@ -38,7 +38,7 @@ import numpy as np
 
 from dmg_executor.exceptions import ExecutorError, TagNotVisible
 from dmg_executor.executor import ExecutionPlan, Executor, PhasePlan, Robot
-from dmg_executor.push import O_T_tcp, Phase, grasp_after
+from dmg_executor.push import O_T_tcp, Phase, Push, grasp_after
 from dmg_executor.tag import (
     DEFAULT_REFINE,
     REFINEMENTS,
@@ -455,7 +455,7 @@ def _pushed_on(
     ex: Executor,
     robot: Robot,
     sense: Callable[[], Grasp],
-    push,
+    push: Push,
     rest: list[PhasePlan],
     before: Grasp,
     planned: Grasp,
