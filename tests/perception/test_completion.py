@@ -6,7 +6,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from dmg_perception.completion import F_RECONSTRUCTED, F_VISIBLE, ShapeCompleter, certainty
-from dmg_perception.exceptions import CloudError, UnknownClassError
+from dmg_perception.exceptions import CloudError, CompletionCancelled, UnknownClassError
 from dmg_perception.geometry import chamfer
 from dmg_perception.shapes import random_shape
 from dmg_perception.views import partial_view
@@ -123,3 +123,26 @@ def test_settings_with_overrides_by_name():
     assert CompletionSettings().iterations != 5  # the defaults are not touched
     with pytest.raises(ValueError, match="unknown completion setting 'iteration'"):
         settings_with(["iteration=5"])
+
+
+class StopAfter:
+    """A stop event that is set from its n-th look on (the completion looks before each step)."""
+
+    def __init__(self, n: int):
+        self.n, self.looks = n, 0
+
+    def is_set(self) -> bool:
+        self.looks += 1
+        return self.looks >= self.n
+
+
+def test_a_completion_stops_at_its_next_step_once_asked(completer, held_out_hammer):
+    """A node shutting down sets the event: the completion ends there, not after its 1 s of work."""
+    Pv, _ = held_out_hammer
+    with pytest.raises(CompletionCancelled, match="after the pose search"):
+        completer.complete(Pv, "hammer", stop=StopAfter(1))
+    with pytest.raises(CompletionCancelled, match="at iteration 1 of"):
+        completer.complete(Pv, "hammer", stop=StopAfter(3))  # the pose search, iterations 0 and 1
+    never = StopAfter(10**9)
+    c = completer.complete(Pv, "hammer", stop=never)  # never set: the whole completion
+    assert len(c.Po) > len(Pv) and never.looks == completer.settings.iterations + 2

@@ -364,3 +364,31 @@ def test_dmg_launch_stops_every_node_when_one_dies(dmg_launch, tmp_path):
         assert f"{exe} (node /{name}, pid {pid}): " in out.rsplit("stopping the other nodes", 1)[1]
         assert not alive(pid), f"{exe} (pid {pid}) outlived dmg-launch"
     assert processes_in_sessions({pid for _, pid, _ in started.values()}) == []
+
+
+def test_a_node_that_ignores_sigint_is_killed_with_where_it_hung_in_the_output(tmp_path, capsys):
+    from dmg_executor.launcher import Launcher, NodeSpec, child_env, start
+
+    node = tmp_path / "stuck_node"
+    node.write_text(
+        f"#!{sys.executable}\n"
+        "import signal, time\n"
+        "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "def wait_for_the_lost_lock():\n"
+        "    while True:\n"
+        "        time.sleep(0.05)\n"
+        "print('stuck_node up', flush=True)\n"
+        "wait_for_the_lost_lock()\n"
+    )
+    node.chmod(0o755)
+    launcher = Launcher(stop_timeout=1.0)
+    c = start(NodeSpec("pkg", "stuck_node", "stuck"), [str(node)], child_env("LOCALHOST", tmp_path), tmp_path)
+    launcher.children.append(c)
+    deadline = time.monotonic() + 30
+    while "stuck_node up" not in c.log_path.read_text() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert launcher.stop_all() is False
+    out = capsys.readouterr().out
+    assert "did not stop within 1 s of SIGINT: killing it" in out, out
+    assert "wait_for_the_lost_lock" in out, out  # the fault handler's stack, from its log
+    assert c.proc.returncode is not None and not alive(c.proc.pid)

@@ -17,7 +17,8 @@ as in the environment. Each node's output goes to `<log dir>/<executable>.log` (
 rcl's own log files go to the same folder).
 
 Ctrl-C (SIGINT) or SIGTERM stops them all: SIGINT to each node, up to --stop-timeout seconds for
-them to exit, then SIGKILL for the stragglers (named); a second Ctrl-C kills at once. When one node
+them to exit, then SIGABRT for the stragglers (named; Python's fault handler writes each thread's
+stack to the node's log, whose end is printed) and SIGKILL; a second Ctrl-C kills at once. When one node
 exits by itself, dmg-launch says which, with its exit code and the end of its log, and stops the
 others. Exit status: 0 when every node stopped cleanly on request, 1 when a node died or had to be
 killed or exited non-zero, 2 on bad arguments or a node that could not be started. Each node runs
@@ -44,6 +45,7 @@ import yaml
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 POLL_S = 0.1  # how often the children are looked at [s]
+ABORT_WAIT_S = 2.0  # a straggler's time to write its stacks after SIGABRT, before SIGKILL [s]
 
 
 @dataclass(frozen=True)
@@ -171,12 +173,14 @@ def node_argv(spec: NodeSpec, params_file: Path, overrides: list[str]) -> list[s
 
 
 def child_env(discovery_range: str, log_dir: Path) -> dict[str, str]:
-    """The nodes' environment: ours, with the discovery range, rcl's log folder and unbuffered Python."""
+    """The nodes' environment: ours, with the discovery range, rcl's log folder, unbuffered Python and
+    Python's fault handler."""
     return {
         **os.environ,
         "ROS_AUTOMATIC_DISCOVERY_RANGE": discovery_range,
         "ROS_LOG_DIR": str(log_dir),
         "PYTHONUNBUFFERED": "1",
+        "PYTHONFAULTHANDLER": "1",  # a node sent SIGABRT writes every thread's Python stack to its log
     }
 
 
@@ -274,8 +278,13 @@ class Launcher:
         clean = True
         for c in self.children:
             if c.proc.poll() is None:
-                say(f"{c.label} did not stop within {self.stop_timeout:g} s of SIGINT: killing it")
                 clean = False
+                with contextlib.suppress(ProcessLookupError):
+                    c.proc.send_signal(signal.SIGABRT)  # its fault handler writes where it hangs
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    c.proc.wait(ABORT_WAIT_S)
+                say(f"{c.label} did not stop within {self.stop_timeout:g} s of SIGINT: killing it; "
+                    f"its log {c.log_path} (with its threads' stacks) ends:\n{log_tail(c.log_path, 40)}")  # fmt: skip
             self._kill_group(c)  # stragglers, and whatever a node left in its session
             c.proc.wait()
             c.log.close()

@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from dmg_perception.contacts import contact_patch, inside_fingers
 from dmg_perception.dataset import resample
-from dmg_perception.exceptions import WeightsError
+from dmg_perception.exceptions import CompletionCancelled, WeightsError
 from dmg_perception.geometry import (
     axis_rotations,
     check_cloud,
@@ -325,6 +325,7 @@ class ShapeCompleter:
         iterations: int | None = None,
         pads=None,
         free=None,
+        stop=None,
         **overrides,
     ) -> Completion:
         """Complete the visible points Pv (N, 3, object frame, any orientation) of an object of `object_class`.
@@ -332,7 +333,14 @@ class ShapeCompleter:
         pads: the holding gripper's finger pads (contacts.FingerPad, object frame) at this grasp, or None.
         free: the depth view Pv comes from (free_space.SeenFree), or None: completed points in the space
         it saw through are dropped.
+        stop: a threading.Event (anything with is_set()), or None: once set, CompletionCancelled is
+        raised at the next step (after the pose search, between iterations of (1), before the surface).
         """
+
+        def go_on(stage: str) -> None:
+            if stop is not None and stop.is_set():
+                raise CompletionCancelled(f"completion cancelled {stage}")
+
         t0 = time.perf_counter()
         s = self.settings if not overrides else type(self.settings)(**{**self.settings.__dict__, **overrides})
         beta = s.beta if beta is None or beta <= 0 else float(beta)
@@ -358,6 +366,7 @@ class ShapeCompleter:
             P_score = P_fit[: s.n_score]
             scores, z_init = self._score(P_in, P_score, R0, onehot, uv_search, beta, s.trim, C, w_c)
             R_k, z_k = self._refine_rotation(P_in, P_score, R0, scores, z_init, onehot, uv_search, beta, s, C)
+        go_on("after the pose search")
         z = z_k[None].clone().requires_grad_(True)
         omega = torch.zeros(3, requires_grad=True)
         t = torch.zeros(3, requires_grad=True)
@@ -374,7 +383,8 @@ class ShapeCompleter:
         def moved(X):  # X in the prior's frame: x_prior = Rodrigues(omega) X + t (refine_pose)
             return None if X is None else (X @ rodrigues(omega).T + t)[None]
 
-        for _ in range(iterations):  # equation (1), from the encoder's z
+        for i in range(iterations):  # equation (1), from the encoder's z
+            go_on(f"at iteration {i} of {iterations}")
             e = self._energy(moved(X_fit), z, onehot, uv_fit, beta, s.trim, moved(C_fit), w_c)
             opt.zero_grad()
             e.sum().backward()
@@ -385,6 +395,7 @@ class ShapeCompleter:
             _, dense = self.model.decode(z, onehot, grid_uv(s.dense_grid))
             R = rodrigues(omega) @ R_k  # prior_T_object rotation: x_prior = R (p - c) + t
             decoded = ((dense[0] - t) @ R).numpy().astype(float) + c
+        go_on("before the surface")
         object_T_prior = np.eye(4)
         object_T_prior[:3, :3] = R.detach().numpy().T
         object_T_prior[:3, 3] = c - R.detach().numpy().T @ t.detach().numpy()

@@ -41,7 +41,7 @@ from dmg_msgs.srv import CompleteShape
 from dmg_perception.camera import Camera, depth_to_meters
 from dmg_perception.cloud_msg import cloud_to_msg, fill_image, image_to_depth, msg_to_xyz, xyz_columns
 from dmg_perception.completion import CompletionSettings, ShapeCompleter
-from dmg_perception.exceptions import CameraError, PerceptionError
+from dmg_perception.exceptions import CameraError, CompletionCancelled, PerceptionError
 from dmg_perception.free_space import SeenFree
 from dmg_perception.fusion import ViewFusion
 from dmg_perception.geometry import chamfer
@@ -166,6 +166,7 @@ class PerceptionNode(Node):
         self.settled = False  # this still period's Po is out
         self.previous = None  # the last completion of this still period (fused)
         self.stopping = False
+        self.stop = threading.Event()  # set on destroy: a completion in progress ends at its next step
         self.pub_depth = self.create_publisher(Image, "~/filtered_depth", 5)
         self.pub_mask = self.create_publisher(Image, "~/mask", 5)
         self.pub_pv = self.create_publisher(PointCloud2, "~/visible_cloud", 5)
@@ -335,6 +336,8 @@ class PerceptionNode(Node):
                 (Pv, stamp, frame, pads, seen, generation), self.job = self.job, None
             try:
                 c = self.complete(Pv, self.param("object_class"), 0.0, 0, pads, seen)
+            except CompletionCancelled:
+                return
             except (PerceptionError, ValueError, KeyError) as e:
                 self.get_logger().warn(f"completion failed: {e}")
                 continue
@@ -379,6 +382,7 @@ class PerceptionNode(Node):
                 object_class or self.param("object_class"),
                 pads=pads,
                 free=seen,
+                stop=self.stop,
                 beta=beta if beta > 0 else self.param("beta"),
                 iterations=iterations if iterations > 0 else self.param("iterations"),
                 pose_search=self.param("pose_search"),
@@ -394,6 +398,7 @@ class PerceptionNode(Node):
             )
 
     def destroy_node(self) -> None:
+        self.stop.set()  # a completion in progress is cancelled: the node stops in a fraction of a second
         with self.job_ready:
             self.stopping = True
             self.job_ready.notify()
