@@ -6,7 +6,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from dmg_perception.completion import F_RECONSTRUCTED, F_VISIBLE, ShapeCompleter, certainty
-from dmg_perception.exceptions import CloudError, CompletionCancelled, UnknownClassError
+from dmg_perception.exceptions import CloudError, CompletionCancelledError, UnknownClassError
 from dmg_perception.geometry import chamfer
 from dmg_perception.shapes import random_shape
 from dmg_perception.views import partial_view
@@ -139,9 +139,9 @@ class StopAfter:
 def test_a_completion_stops_at_its_next_step_once_asked(completer, held_out_hammer):
     """A node shutting down sets the event: the completion ends there, not after its 1 s of work."""
     Pv, _ = held_out_hammer
-    with pytest.raises(CompletionCancelled, match="after the pose search"):
+    with pytest.raises(CompletionCancelledError, match="after the pose search"):
         completer.complete(Pv, "hammer", stop=StopAfter(1))
-    with pytest.raises(CompletionCancelled, match="at iteration 1 of"):
+    with pytest.raises(CompletionCancelledError, match="at iteration 1 of"):
         completer.complete(Pv, "hammer", stop=StopAfter(3))  # the pose search, iterations 0 and 1
     never = StopAfter(10**9)
     c = completer.complete(Pv, "hammer", stop=never)  # never set: the whole completion

@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from dmg_perception.contacts import contact_patch, inside_fingers
 from dmg_perception.dataset import resample
-from dmg_perception.exceptions import CompletionCancelled, WeightsError
+from dmg_perception.exceptions import CompletionCancelledError, WeightsError
 from dmg_perception.geometry import (
     axis_rotations,
     check_cloud,
@@ -333,13 +333,13 @@ class ShapeCompleter:
         pads: the holding gripper's finger pads (contacts.FingerPad, object frame) at this grasp, or None.
         free: the depth view Pv comes from (free_space.SeenFree), or None: completed points in the space
         it saw through are dropped.
-        stop: a threading.Event (anything with is_set()), or None: once set, CompletionCancelled is
+        stop: a threading.Event (anything with is_set()), or None: once set, CompletionCancelledError is
         raised at the next step (after the pose search, between iterations of (1), before the surface).
         """
 
         def go_on(stage: str) -> None:
             if stop is not None and stop.is_set():
-                raise CompletionCancelled(f"completion cancelled {stage}")
+                raise CompletionCancelledError(f"completion cancelled {stage}")
 
         t0 = time.perf_counter()
         s = self.settings if not overrides else type(self.settings)(**{**self.settings.__dict__, **overrides})

@@ -28,8 +28,8 @@ class WeightsError(PerceptionError):
     """Shape prior weights that are missing or do not fit the model."""
 
 
-class CompletionCancelled(PerceptionError):
+class CompletionCancelledError(PerceptionError):
     """A completion stopped before its end because its caller asked (a node shutting down)."""
 
 
-__all__ = ["PerceptionError", "CloudError", "UnknownClassError", "CameraError", "WeightsError", "CompletionCancelled", "ShapeError"]
+__all__ = ["PerceptionError", "CloudError", "UnknownClassError", "CameraError", "WeightsError", "CompletionCancelledError", "ShapeError"]

@@ -41,7 +41,7 @@ from dmg_msgs.srv import CompleteShape
 from dmg_perception.camera import Camera, depth_to_meters
 from dmg_perception.cloud_msg import cloud_to_msg, fill_image, image_to_depth, msg_to_xyz, xyz_columns
 from dmg_perception.completion import CompletionSettings, ShapeCompleter
-from dmg_perception.exceptions import CameraError, CompletionCancelled, PerceptionError
+from dmg_perception.exceptions import CameraError, CompletionCancelledError, PerceptionError
 from dmg_perception.free_space import SeenFree
 from dmg_perception.fusion import ViewFusion
 from dmg_perception.geometry import chamfer
@@ -336,7 +336,7 @@ class PerceptionNode(Node):
                 (Pv, stamp, frame, pads, seen, generation), self.job = self.job, None
             try:
                 c = self.complete(Pv, self.param("object_class"), 0.0, 0, pads, seen)
-            except CompletionCancelled:
+            except CompletionCancelledError:
                 return
             except (PerceptionError, ValueError, KeyError) as e:
                 self.get_logger().warn(f"completion failed: {e}")
