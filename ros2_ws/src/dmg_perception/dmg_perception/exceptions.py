@@ -32,4 +32,12 @@ class CompletionCancelledError(PerceptionError):
     """A completion stopped before its end because its caller asked (a node shutting down)."""
 
 
-__all__ = ["PerceptionError", "CloudError", "UnknownClassError", "CameraError", "WeightsError", "CompletionCancelledError", "ShapeError"]
+__all__ = [
+    "PerceptionError",
+    "CloudError",
+    "UnknownClassError",
+    "CameraError",
+    "WeightsError",
+    "CompletionCancelledError",
+    "ShapeError",
+]
