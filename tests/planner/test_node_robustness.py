@@ -352,6 +352,18 @@ def test_plan_stops_at_its_budget_and_a_working_copy_leaves_the_original():
     assert before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before)
 
 
+def test_a_working_copy_keeps_its_nodes_when_the_original_grows():
+    """The nodes are shared until one graph changes one (Graph.own): either way the other is untouched."""
+    dmg = new_dmg(box_cloud(3000), DMGParams())
+    assert plan(dmg, GI, GD).success
+    copy = working_copy(dmg)
+    _, before = graph_arrays(copy)
+    grown = plan(dmg, GI, FAR)
+    assert grown.success and grown.stats["iterations"] > 0 and len(dmg.nodes) > len(copy.nodes)
+    _, after = graph_arrays(copy)
+    assert before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before)
+
+
 def test_bad_node_parameters_stop_the_start_and_are_refused_at_run_time(
     launch_node, call, tmp_path, ros_domain
 ):

@@ -55,6 +55,7 @@ class OnlineDMG(GraphGeneration, NodeExpansion, GraphUpdate, Graph):
     def __post_init__(self):
         self._touched: list[int] = []
         self._fresh: set[int] = set()  # nodes created (and queued) by the current iteration
+        self._shared: set[int] = set()  # ids of nodes shared with another graph (Graph.own)
         self._P = np.zeros((max(64, len(self.nodes)), 3))  # the nodes' p and a, as arrays
         self._A = np.zeros_like(self._P)
         for n in self.nodes:
@@ -70,6 +71,7 @@ class OnlineDMG(GraphGeneration, NodeExpansion, GraphUpdate, Graph):
         state.pop("_touched", None)
         state.pop("_fresh", None)
         state.pop("_memo", None)
+        state.pop("_shared", None)
         return state
 
     def __setstate__(self, state):

@@ -51,6 +51,16 @@ class Node:
     opposite: int | None = None
 
 
+def node_copy(n: Node) -> Node:
+    """A copy of a node with its own Phi (its fields copied as a dict: copy.copy goes through
+    __reduce_ex__ and takes three times as long, dataclasses.replace fifteen). Theta is shared: no
+    node's Theta is changed in place."""
+    m = object.__new__(Node)
+    m.__dict__.update(n.__dict__)
+    m.Phi = n.Phi.copy()
+    return m
+
+
 @dataclass
 class Edge:
     """A directed edge e_{na nb}: finger translation t = pb - pa with its push point and certainty g."""
@@ -117,6 +127,14 @@ class Graph:
             self._memo[key] = compute()
         return self._memo[key]
 
+    def own(self, k: int) -> Node:
+        """Node k, first made this graph's own when it is shared with a graph it was copied from or
+        to (planner.working_copy: nodes are copied on write; every change to a node goes through here)."""
+        if k in self._shared:
+            self._shared.discard(k)
+            self.nodes[k] = node_copy(self.nodes[k])
+        return self.nodes[k]
+
     def comp_of(self, n: int) -> int:
         """The current component of node n."""
         return self.find(self.nodes[n].comp)
@@ -164,7 +182,7 @@ class Graph:
         C = self.comps[self.find(n.comp)]
         ang = np.arctan2(-d @ cross3(C.x, C.y), -d @ C.y)
         k = int(np.round(ang / (2 * np.pi / self.params.be))) % self.params.be
-        n.Phi[k] = False
+        self.own(n.id).Phi[k] = False
 
     def nodes_near(self, q: np.ndarray, radius: float, a: np.ndarray | None = None) -> list[int]:
         """Ids of nodes within radius of q (whose grasp line agrees with a, when given)."""

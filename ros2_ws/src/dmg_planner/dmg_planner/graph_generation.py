@@ -132,7 +132,7 @@ class GraphGeneration:
                 else:
                     self.expand_node(n, self.directions(node.comp, phis))
                     st.expansions += len(phis)
-                node.Phi[:] = False
+                self.own(n).Phi[:] = False
             self.approach_goal(sorted(set(self._touched)), [task])
             if self.reachable(task) and solved():
                 st.reached = True

@@ -124,7 +124,7 @@ class NodeExpansion:
                         continue
                     mirrored = ny.Theta[(-np.arange(len(ny.Theta))) % len(ny.Theta)]  # theta about -lg
                     if np.any(mirrored & nx.Theta):
-                        nx.opposite, ny.opposite = y, x
+                        self.own(x).opposite, self.own(y).opposite = y, x
                         break
         return 2 * len(phis)
 

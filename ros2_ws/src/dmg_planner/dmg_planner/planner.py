@@ -72,35 +72,27 @@ def _yumi_gripper(palm_margin: float) -> GripperModel:
 def working_copy(dmg: OnlineDMG) -> OnlineDMG:
     """A copy of dmg that a request may grow while dmg itself stays as it is (the stored graph).
 
-    The graph (nodes, edges, components, queues) is copied; the cloud, the gripper and the
-    parameters, which a request never changes in place, are shared. A node's Phi and Theta are
-    copied (growth clears Phi), a component is copied (merges change its frame and count).
+    The graph (edges, components, queues) is copied; the cloud, the gripper and the parameters,
+    which a request never changes in place, are shared. The nodes are shared until one of the two
+    graphs changes one (growth clears Phi and sets opposites): that graph copies it first
+    (Graph.own). A component is copied (merges change its frame and count).
     """
     kw = {}
     for f in dataclasses.fields(dmg):
         v = getattr(dmg, f.name)
         if f.name in ("cloud", "gripper", "params"):
             kw[f.name] = v
-        elif f.name == "nodes":
-            kw[f.name] = [_node_copy(n) for n in v]
         elif f.name == "comps":
             kw[f.name] = {c: dataclasses.replace(C) for c, C in v.items()}
         elif f.name == "out":
             kw[f.name] = {a: list(bs) for a, bs in v.items()}
-        else:  # edges (an Edge never changes), parent, queues, sets of node ids
+        else:  # nodes (shared, above), edges (an Edge never changes), parent, queues, sets of node ids
             kw[f.name] = copy.copy(v)
     out = OnlineDMG(**kw)
     out._memo = dmg._memo  # same cloud and gripper: the same free angles and face patches
+    out._shared = set(range(len(out.nodes)))
+    dmg._shared = set(range(len(dmg.nodes)))  # dmg grown later copies its nodes too
     return out
-
-
-def _node_copy(n):
-    """A copy of a node with its own Phi and Theta (its fields copied as a dict: copy.copy goes
-    through __reduce_ex__ and takes three times as long, dataclasses.replace fifteen)."""
-    m = object.__new__(type(n))
-    m.__dict__.update(n.__dict__)
-    m.Phi, m.Theta = n.Phi.copy(), n.Theta.copy()
-    return m
 
 
 def plan(
