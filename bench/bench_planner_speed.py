@@ -2,6 +2,7 @@
 
     nice .venv/bin/python bench/bench_planner_speed.py warm [--n 15 --peer-n 10 --points 20000 --seed 0]
     nice .venv/bin/python bench/bench_planner_speed.py cold [--runs 10]
+    nice .venv/bin/python bench/bench_planner_speed.py replan [--repeats 7]
 
 warm: in one process, after one plan to warm it up (as in planner_node), every task planned from
 scratch on a fresh graph: Table I's tasks (the YCB stand-ins, bench_planner.py table1) and the peer
@@ -12,6 +13,10 @@ it into cloud, growth, search and motions (medians); CPU is the thread's CPU tim
 (time.thread_time: less disturbed by other jobs than the wall clock). Then, for each solved Table I task, the same
 task again on the graph the first plan grew (replanning on a stored graph, as the node does when a
 request brings no cloud: on a working copy of the stored graph).
+
+replan: only the replans of warm (Table I's solved tasks), each repeated --repeats times on a new
+working copy; per task the least time is kept (another job's bursts count less than in warm's
+single pass), and their p50 printed. Two versions compare best in turns, in the same hour.
 
 cold: dmg-plan run as a new process, wall clock from the start to the exit, on a 20 000-point box
 of 90 x 58 x 30 mm (binary PLY with normals), grasp across the 30 mm side, a 4.5 cm slide.
@@ -128,6 +133,33 @@ def warm(args, gripper):
     print(load())
 
 
+def replan(args, gripper):
+    args.peer_n = 0  # Table I's objects only (the peer shapes are not replanned in warm either)
+    solved = []
+    for name, tasks in benchmark_tasks(args, gripper):
+        for T in tqdm(tasks, desc=f"{name}: first plans", leave=False):
+            try:
+                r = scratch(T, gripper)
+            except PlannerError:
+                continue
+            if r["success"]:
+                solved.append((T, r["dmg"]))
+    best = []
+    for T, dmg in tqdm(solved, desc="replans"):
+        times = []
+        for _ in range(args.repeats):
+            again, _ = plan_reusing(working_copy(dmg), T.Gi, T.Gd, t0=time.perf_counter())
+            times.append(again.stats["time_s"])
+        best.append(min(times))
+    t = np.array(best) * 1000
+    print(
+        f"Replanning {len(t)} solved Table I tasks on their graphs (working copy, no cloud), the least of "
+        f"{args.repeats} per task: p50 {np.percentile(t, 50):.2f} ms, p95 {np.percentile(t, 95):.2f} ms, "
+        f"max {t.max():.2f} ms"
+    )
+    print(load())
+
+
 def cold(args, gripper):
     with tempfile.TemporaryDirectory(prefix="dmg_cold_") as tmp:
         tmp = Path(tmp)
@@ -162,15 +194,16 @@ def cold(args, gripper):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=("warm", "cold"))
+    ap.add_argument("what", choices=("warm", "cold", "replan"))
     ap.add_argument("--n", type=int, default=15, help="Table I tasks per object")
     ap.add_argument("--peer-n", type=int, default=10, help="tasks per peer shape")
     ap.add_argument("--points", type=int, default=20000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--runs", type=int, default=10, help="cold: dmg-plan runs")
+    ap.add_argument("--repeats", type=int, default=7, help="replan: replans per task (the least is kept)")
     args = ap.parse_args()
     gripper = GripperModel.from_config()
-    {"warm": warm, "cold": cold}[args.what](args, gripper)
+    {"warm": warm, "cold": cold, "replan": replan}[args.what](args, gripper)
 
 
 if __name__ == "__main__":
