@@ -195,6 +195,32 @@ def test_a_tag_hidden_by_the_parked_pusher_is_looked_at_from_another_park(setup)
         assert grasp_errors(sim.grasp(), GD)[0] < 0.002
 
 
+def test_a_tag_the_holder_hides_is_shown_to_the_camera(setup):
+    """The tag is seen only while the holder's last joint is turned from where it holds the box (as
+    the hammer's head turned behind the holding arm's own links on the demo's frame 0, seen from
+    no park): the loop turns the hand, looks, turns it back, and measures every motion; the hand
+    ends where it was and the grasp where planned. With show_turn 0 it measures none. Catches a
+    show not tried, or a hand not turned back."""
+    ex, shape, cloud, q0, dmg, motions = setup
+    assert all(m.type == "translation" for m in motions)  # (the holder stays for these pushes)
+    j = ex.arms.arm(ex.holder).q_idx[-1]
+    for turn in (0.4, 0.0):
+        sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
+
+        def hidden_unless_shown(sim=sim):
+            if abs(sim.joint_positions()[j] - q0[j]) < 0.1:
+                raise TagNotVisible(0)  # behind the holding arm
+            return sim.grasp()
+
+        settings = LoopSettings(park_turn=0.0, show_turn=turn)
+        loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, hidden_unless_shown, replanner(dmg), settings)
+        seen = [r.measured is not None for r in loop.reports]
+        assert loop.motions_done == len(motions), loop.message
+        assert all(seen) if turn else not any(seen), (turn, loop.message)
+        assert abs(sim.joint_positions()[j] - q0[j]) < 1e-6  # turned back
+        assert grasp_errors(sim.grasp(), GD)[0] < 0.002
+
+
 def test_a_slip_far_off_the_plan_seen_twice_is_believed(setup):
     """A real slip of 3 cm: two looks give the same grasp far off the plan (a flip would not). The
     measurement is believed and the loop stops going on as planned: it does not report the planned

@@ -387,6 +387,26 @@ class Executor:
             return False
         return robot.run(traj, lambda: False)
 
+    def show(self, robot: Robot, q_holder: np.ndarray, grasp: Grasp) -> bool:
+        """Bring the holder to its joints in q_holder, carrying the object it holds at `grasp` (the
+        grasp does not change: the object turns with the hand, e.g. to show the camera its tag), by a
+        joint-space transit collision-checked with the object attached to the holding tcp; the
+        pusher stays. False (nothing moved) when the transit would collide."""
+        q = robot.joint_positions()
+        target = q.copy()
+        idx = self.arms.arm(self.holder).q_idx
+        target[idx] = np.asarray(q_holder, float)[idx]
+        path = _transit(q, target)
+        self.checker.allow_overlap(self.held_overlap(q, grasp))  # (the object stays at grasp in the hand)
+        try:
+            self._check_collisions(path, frozenset())
+            traj = time_parametrize(
+                np.r_[q[None], path], self.arms, v_scale=SPEED[Phase.RETREAT], a_scale=SPEED[Phase.RETREAT]
+            )
+        except ExecutorError:
+            return False
+        return robot.run(traj, lambda: False)
+
     def run(
         self,
         robot: Robot,

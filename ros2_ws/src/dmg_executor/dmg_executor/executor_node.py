@@ -86,7 +86,7 @@ CLOCK_STALL_PUBLISHED = 4  # with a /clock publisher, a stall ends a goal after 
 
 LOOP = (  # the parameters that are feedback.LoopSettings' (defaults its own; it checks them)
     "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
-    "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "keep_line_m", "short_plan", "park_turn",
+    "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "keep_line_m", "short_plan", "park_turn", "show_turn",
     "push_on",
 )  # fmt: skip
 DEFAULTS = {

@@ -72,6 +72,9 @@ class LoopSettings:
     # the tag not seen at all with the pusher parked where it waited: look again with the pusher's first
     # two joints turned by this much either way, in turn [rad] (0: never)
     park_turn: float = 0.5
+    # ... nor from those parks: the holder turns the object towards the camera and back, its last two
+    # joints turned by this much either way, in turn [rad] (0: never)
+    show_turn: float = 0.4
     # a translation pushed near where an earlier one was (push points this close, directions within
     # ~25 deg) is lengthened by the travel that one lost: the pusher met the object that much later
     # than the cloud said (a completed end lies 5 to 9 mm off the true one); at most offset_max
@@ -109,6 +112,8 @@ class LoopSettings:
             raise ExecutorError("offset_reach_m and offset_max_m must be 0 or more (0: not learned)")
         if not self.park_turn >= 0:
             raise ExecutorError(f"park_turn must be 0 or more, got {self.park_turn}")
+        if not self.show_turn >= 0:
+            raise ExecutorError(f"show_turn must be 0 or more, got {self.show_turn}")
         if self.short_plan < 0:
             raise ExecutorError(f"short_plan must be 0 or more, got {self.short_plan}")
         if not (self.keep_depth_m >= 0 and self.keep_line_m >= 0):
@@ -487,6 +492,31 @@ def _pushed_on(
         return rest, lost, 0.0
 
 
+def _shown(
+    ex: Executor, robot: Robot, sense: Callable[[], Grasp], planned: Grasp, s: LoopSettings
+) -> tuple[Grasp, bool, int]:
+    """_measure with the object shown to the camera: the tag not seen with the pusher at any park
+    (the object turned behind the holding arm's own links, say), the holder's last two joints turn
+    by +-s.show_turn [rad] in turn (robot-agnostic, each turn collision-checked with the object in
+    the hand by Executor.show), the loop looks, and the holder turns back to where it was. The
+    grasp does not change with the hand's pose, so a look from any of them measures it."""
+    q0 = robot.joint_positions()
+    if s.show_turn <= 0:
+        return planned, False, 0
+    for j in ex.arms.arm(ex.holder).q_idx[-2:][::-1]:
+        for sign in (1.0, -1.0):
+            q = q0.copy()
+            q[j] += sign * s.show_turn
+            if not ex.show(robot, q, planned):
+                continue
+            G, measured, rejected = _measure(sense, planned, s)
+            if not ex.show(robot, q0, planned):  # (the way it came, checked again)
+                raise ExecutorError("the holder cannot turn back from where it showed the object")
+            if measured or rejected:
+                return G, measured, rejected
+    return planned, False, 0
+
+
 def _other_parks(ex: Executor, q_rest: np.ndarray, s: LoopSettings) -> list[np.ndarray]:
     """Where else the pusher can wait when the tag is not seen with it parked at q_rest: its first
     two joints turned by +-s.park_turn [rad] in turn (the arm swung aside or raised; robot-agnostic,
@@ -610,6 +640,9 @@ def run_closed_loop(
                 G, measured, rejected = _measure(sense, planned, s)
                 if measured or rejected:
                     break
+        if not (measured or rejected):  # nor from another park: the holder shows the object
+            ex.park(robot, q_rest, planned)
+            G, measured, rejected = _shown(ex, robot, sense, planned, s)
         outliers += rejected
         if measured and s.offset_reach_m > 0:  # (pushed on: what the push lost before it was pushed on)
             offset = in_contact or ContactOffset.of(run0, before, G, s) or offset
