@@ -25,8 +25,10 @@ grasp at the depth held now, within `keep_depth_m`, then on the line an earlier 
 within `keep_line_m`; a plan of more than `short_plan` motions is taken only when none of these is
 shorter; with `push_on` a translation measured short while the pusher is still on the object is
 pushed on by what it lacks). Each detection is published on `~/tag_pose`
-(PoseStamped in the camera's frame, as apriltag_ros gives the tag pose). Without a tag in view the
-motions count as planned (open loop), and the result says so.
+(PoseStamped in the camera's frame, as apriltag_ros gives the tag pose). A tag not seen with the
+pusher parked is looked for with the pusher parked elsewhere (`park_turn`), then with the holder's
+hand turned towards the camera and back (`show_turn`). Without a tag in view the motions count as
+planned (open loop), and the result says so.
 
 Time is the node's clock: with the simulated robot, run it with `use_sim_time` (sim_node's /clock),
 so that phases, gripper moves and image waits take the robot's time, however slowly a loaded machine
