@@ -372,32 +372,25 @@ class Executor:
         """Bring the pusher back to its joints in q_park (e.g. where it waited at the start, out of the
         camera's view of the tag) by a joint-space transit, collision-checked with the object at
         `grasp`; the holder stays. False (nothing moved) when the transit would collide."""
-        q = robot.joint_positions()
-        target = q.copy()
-        idx = self.arms.arm(self.pusher).q_idx
-        target[idx] = np.asarray(q_park, float)[idx]
-        path = _transit(q, target)
-        self.checker.allow_overlap(self.held_overlap(q, grasp))  # (the holder stays; the object at grasp)
-        try:
-            self._check_collisions(path, frozenset())
-            traj = time_parametrize(
-                np.r_[q[None], path], self.arms, v_scale=SPEED[Phase.RETREAT], a_scale=SPEED[Phase.RETREAT]
-            )
-        except ExecutorError:
-            return False
-        return robot.run(traj, lambda: False)
+        return self._move_arm(robot, self.pusher, q_park, grasp)
 
     def show(self, robot: Robot, q_holder: np.ndarray, grasp: Grasp) -> bool:
         """Bring the holder to its joints in q_holder, carrying the object it holds at `grasp` (the
         grasp does not change: the object turns with the hand, e.g. to show the camera its tag), by a
         joint-space transit collision-checked with the object attached to the holding tcp; the
         pusher stays. False (nothing moved) when the transit would collide."""
+        return self._move_arm(robot, self.holder, q_holder, grasp)
+
+    def _move_arm(self, robot: Robot, side: str, q_goal: np.ndarray, grasp: Grasp) -> bool:
+        """One arm (side) to its joints in q_goal, the other where it is, by a joint-space transit at
+        the retreat's speed, collision-checked with the object held at `grasp` (attached to the
+        holding tcp, so it moves with the holder); False (nothing moved) when it would collide."""
         q = robot.joint_positions()
         target = q.copy()
-        idx = self.arms.arm(self.holder).q_idx
-        target[idx] = np.asarray(q_holder, float)[idx]
+        idx = self.arms.arm(side).q_idx
+        target[idx] = np.asarray(q_goal, float)[idx]
         path = _transit(q, target)
-        self.checker.allow_overlap(self.held_overlap(q, grasp))  # (the object stays at grasp in the hand)
+        self.checker.allow_overlap(self.held_overlap(q, grasp))  # (the object at grasp in the hand)
         try:
             self._check_collisions(path, frozenset())
             traj = time_parametrize(

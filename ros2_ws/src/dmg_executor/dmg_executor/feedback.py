@@ -500,9 +500,9 @@ def _shown(
     by +-s.show_turn [rad] in turn (robot-agnostic, each turn collision-checked with the object in
     the hand by Executor.show), the loop looks, and the holder turns back to where it was. The
     grasp does not change with the hand's pose, so a look from any of them measures it."""
-    q0 = robot.joint_positions()
     if s.show_turn <= 0:
         return planned, False, 0
+    q0 = robot.joint_positions()
     for j in ex.arms.arm(ex.holder).q_idx[-2:][::-1]:
         for sign in (1.0, -1.0):
             q = q0.copy()
@@ -640,7 +640,7 @@ def run_closed_loop(
                 G, measured, rejected = _measure(sense, planned, s)
                 if measured or rejected:
                     break
-        if not (measured or rejected):  # nor from another park: the holder shows the object
+        if not (measured or rejected) and s.show_turn > 0:  # nor from another park: the holder shows it
             ex.park(robot, q_rest, planned)
             G, measured, rejected = _shown(ex, robot, sense, planned, s)
         outliers += rejected
