@@ -111,6 +111,9 @@ def test_measuring_before_anchoring_and_bad_settings_are_refused(setup):
         eye.measure(np.zeros((4, 4, 3), np.uint8), setup[3])
     with pytest.raises(ExecutorError, match="positive"):
         LoopSettings(goal_tol_m=0.0)
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ExecutorError, match="show_turn must be 0 or more"):
+            LoopSettings(show_turn=bad)
     with pytest.raises(ExecutorError, match="unknown corner refinement 'sharp'"):
         TagGrasp(ex, None, lambda q: np.eye(4), 0, 0.03, refine="sharp")
 
