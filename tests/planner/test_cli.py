@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -77,3 +78,18 @@ def test_cli_reads_parameters_from_yaml(tmp_path):
         "--cloud", str(cloud), "--initial", GI, "--desired", json.dumps(GD), "--params", str(params)
     )
     assert bad.returncode == 2 and "unknown planner parameter" in bad.stderr
+
+
+def test_the_cli_imports_none_of_the_heavy_libraries_a_plan_does_not_use():
+    # a cold dmg-plan's wall time is mostly imports (docs/BENCHMARKS.md, "Planner speed"): scipy.spatial
+    # alone was 0.3 s of it; Open3D (normals) and matplotlib (--graph-png) load only when asked for
+    heavy = ["scipy", "open3d", "torch", "matplotlib", "rclpy"]
+    code = (
+        "import sys, os; import dmg_planner.cli; "
+        f"print([m for m in {heavy!r} if m in sys.modules], os.environ.get('OMP_NUM_THREADS'))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.split() == ["[]", "None"], (
+        out.stdout
+    )  # and the KD-tree's thread setting is not left behind

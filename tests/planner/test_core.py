@@ -83,6 +83,19 @@ def test_opposite_point_is_across_the_box(box):
     assert np.hypot(box.points[j, 0] - 0.01, box.points[j, 2] - 0.01) < box.hit_radius
 
 
+def test_points_within_a_radius_are_every_point_that_close_and_no_other(box):
+    rng = np.random.default_rng(3)
+    P = box.points
+    for p, r in [(P[0], 0.004), (P[77] + 0.002, 0.012), (P[5], 0.03), (np.zeros(3), 0.02), (P[9], 1.0)]:
+        want = np.flatnonzero(np.linalg.norm(P - p, axis=1) <= r)
+        assert np.array_equal(box.within(p, r), want), (p, r)
+    far = box.hi + 0.05  # outside the cloud's box: nothing, not an index error
+    assert len(box.within(far, 0.01)) == 0
+    for p in P[rng.integers(0, len(P), 50)] + rng.normal(0, 0.005, (50, 3)):
+        r = rng.uniform(0.001, 0.04)
+        assert np.array_equal(box.within(p, r), np.flatnonzero(np.linalg.norm(P - p, axis=1) <= r))
+
+
 def test_edge_exists_in_one_direction_only():
     # left side vertical (normal -x), right side slanted 50 degrees (|n . x| = 0.77 < 0.8); fingertips
     # moving by t = +x need the prism pushed towards -x at its slanted right side: refused

@@ -1,17 +1,45 @@
-"""ObjectCloud: the object Po as points, outward normals, certainty f, a KD-tree and ray casting."""
+"""ObjectCloud: the object Po as points, outward normals, certainty f, a KD-tree and ray casting.
+
+The KD-tree is pykdtree's: the same neighbours and distances as scipy's cKDTree to the bit, 2 to 3 times
+faster queries, and an import of a millisecond where scipy.spatial's takes 0.3 s of a cold dmg-plan
+(docs/BENCHMARKS.md, "Planner speed").
+"""
 
 from __future__ import annotations
 
+import math
+import os
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from dmg_planner.exceptions import CloudError
 from dmg_planner.geometry import unit
 
+
+def _single_threaded_kdtree():
+    """pykdtree's KDTree with its OpenMP pool at one thread. Its queries here are small and many:
+    a second thread gains nothing (docs/BENCHMARKS.md) and spins a core between them. libgomp reads
+    OMP_NUM_THREADS when pykdtree loads it, so the variable is set for that import only (torch
+    loaded later still reads the user's)."""
+    before = os.environ.get("OMP_NUM_THREADS")
+    os.environ["OMP_NUM_THREADS"] = "1"
+    try:
+        from pykdtree.kdtree import KDTree
+    finally:
+        if before is None:
+            del os.environ["OMP_NUM_THREADS"]
+        else:
+            os.environ["OMP_NUM_THREADS"] = before
+    return KDTree
+
+
+KDTree = _single_threaded_kdtree()
+
 MIN_POINTS = 20
 MAX_GRID_CELLS = 4e7  # occupancy grid for ray casting: 40 MB
+# m: side of the cells whose points `within` measures (the pad's 20 mm reach: 9 cells a side)
+BALL_CELL = 0.005
 
 
 def estimate_normals(points: np.ndarray, k: int = 20) -> np.ndarray:
@@ -89,10 +117,10 @@ class ObjectCloud:
 
     def _build(self) -> None:
         P = self.points
-        # sliding midpoint, nodes not shrunk to their points: half a balanced tree's build time, the same answers
-        self.tree = cKDTree(P, balanced_tree=False, compact_nodes=False)
+        self.tree = KDTree(np.ascontiguousarray(P, dtype=float))
         i_sub = np.arange(0, len(P), max(1, len(P) // 2000))
         d, nb = self.tree.query(P[i_sub], k=min(16, len(P)))  # 16 neighbours of 2000 points
+        nb = nb.astype(np.intp)
         self.spacing = float(max(np.median(d[:, 1]), 1e-4))
         self.hit_radius = max(3.5 * self.spacing, 0.0015)  # a ray hits a point this close to it (holes too)
         # surface noise: RMS distance of 16 neighbours to a point's tangent plane (75th percentile),
@@ -122,6 +150,12 @@ class ObjectCloud:
             grown[tuple(lo_)] |= occ[tuple(hi_)]
             occ = grown
         self.occupancy = occ
+        # the points by cell of side BALL_CELL, for `within`
+        ijk = np.floor((P - self.lo) / BALL_CELL).astype(np.int64)
+        self._cell_dims = (ijk.max(axis=0) + 1).tolist()
+        key = (ijk[:, 0] * self._cell_dims[1] + ijk[:, 1]) * self._cell_dims[2] + ijk[:, 2]
+        self._by_cell = np.argsort(key, kind="stable")  # the points' indices, cell by cell
+        self._cell_key = key[self._by_cell]
         self._padded, self._grid_max = np.pad(occ, 1), np.array(occ.shape)
         # a sparser cloud for gripper collision checks (one point per 3 mm voxel)
         self.collision_points = P[first_in_voxels(P, max(0.003, self.spacing))]
@@ -138,8 +172,31 @@ class ObjectCloud:
 
     def nearest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distances and indices of the nearest cloud points to the rows of q."""
-        d, i = self.tree.query(np.atleast_2d(q))
-        return d, i
+        d, i = self.tree.query(np.ascontiguousarray(np.atleast_2d(q), dtype=float))
+        return d, i.astype(np.intp)
+
+    def within(self, p: np.ndarray, radius: float) -> np.ndarray:
+        """Indices, in increasing order, of the cloud points within `radius` of the point p: the points
+        of the cells (side BALL_CELL) that the ball's box overlaps, a run of `_cell_key` per row of
+        cells along z, kept by their distance."""
+        p = np.asarray(p, dtype=float).reshape(3)
+        box = [
+            (
+                max(math.floor((c - radius - o) / BALL_CELL), 0),
+                min(math.floor((c + radius - o) / BALL_CELL), n - 1),
+            )
+            for c, o, n in zip(p.tolist(), self.lo.tolist(), self._cell_dims, strict=True)
+        ]
+        if any(b < a for a, b in box):
+            return np.zeros(0, np.intp)
+        (i0, i1), (j0, j1), (k0, k1) = box
+        _, ny, nz = self._cell_dims
+        rows = ((np.arange(i0, i1 + 1)[:, None] * ny + np.arange(j0, j1 + 1)) * nz).ravel()
+        start = np.searchsorted(self._cell_key, rows + k0)
+        n = np.searchsorted(self._cell_key, rows + k1, side="right") - start
+        cand = self._by_cell[np.repeat(start - np.cumsum(n) + n, n) + np.arange(n.sum())]
+        X = self.points[cand] - p
+        return np.sort(cand[X[:, 0] * X[:, 0] + X[:, 1] * X[:, 1] + X[:, 2] * X[:, 2] <= radius * radius])
 
     def f_at(self, q: np.ndarray) -> np.ndarray:
         """Certainty f of the nearest cloud point to each row of q."""
@@ -171,7 +228,7 @@ class ObjectCloud:
         out = np.full(R, -1, int)
         if len(ray) == 0:
             return out
-        _, idx = self.tree.query(S[ray, k])
+        idx = self.nearest(S[ray, k])[1]
         rel = self.points[idx] - O[ray]
         along = np.sum(rel * D[ray], axis=1)
         x = rel - along[:, None] * D[ray]
@@ -213,7 +270,7 @@ class ObjectCloud:
         """The long axis (unit, square to a) of the face patch around p whose outward normal is -a,
         when it is clearly elongated (a handle), else None. The patch: points within radius of p on
         the same plane (normal within 10 degrees, within zeta of the plane)."""
-        idx = np.sort(self.tree.query_ball_point(p, radius))  # not the tree's order
+        idx = self.within(p, radius)
         if len(idx) < 10:
             return None
         Q, Nq = self.points[idx], self.normals[idx]

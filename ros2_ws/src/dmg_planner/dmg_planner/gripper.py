@@ -83,7 +83,7 @@ def pad_fits(cloud, pp: int, n: np.ndarray) -> bool:
     there: no cloud point within PAD_CLEAR_RADIUS of the contact across the pad lies more than
     PAD_CLEAR_DEPTH (and less than PAD_CLEAR_REACH) in front of its face (beyond the paper)."""
     c = cloud.points[pp]
-    near = cloud.points[cloud.tree.query_ball_point(c, PAD_CLEAR_REACH)] - c
+    near = cloud.points[cloud.within(c, PAD_CLEAR_REACH)] - c
     h = near @ np.asarray(n, float)
     across2 = np.einsum("ij,ij->i", near, near) - h * h
     return not bool(np.any((h > PAD_CLEAR_DEPTH) & (across2 < PAD_CLEAR_RADIUS**2)))
