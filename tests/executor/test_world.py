@@ -348,6 +348,12 @@ def test_a_closing_gripper_stops_at_the_surface_and_centres_the_object(pads):
     wide = HeldObject(box_mesh(0.08, 0.06, 0.10), np.eye(4), 0.05, pads, held=False)
     with pytest.raises(WorldError, match="wider than 50.0 mm"):
         wide.close_on(0.05)
+    # a union mesh (the can stand-in: a rounded box, its core's faces inside) 57.6 mm across: a finger
+    # closing from 50 mm inside it must not take the core's face 12 mm further in for the surface
+    across_z = pose((0.0, 0.0, 0.0), np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]))
+    can = HeldObject(ycb_shape("potted_meat_can").mesh(), across_z, 0.05, pads, held=False)
+    with pytest.raises(WorldError, match="wider than 50.0 mm at the grasp .about 57.6 mm"):
+        can.close_on(0.05)
     away = HeldObject(box_mesh(*BOX), pose((0.2, 0.0, 0.0)), 0.05, pads, held=False)
     with pytest.raises(WorldError, match="meets nothing"):
         away.close_on(0.05)

@@ -125,6 +125,7 @@ FACING_MIN = 0.1
 REST_MIN = 1e-12  # [m] a sample left less than this inside by the Coulomb contact's motion is out
 DEEPER = 0.25  # an inside sample is pushed when it moves into its nearest face by this share of its motion
 CLOSE_RAYS = (5, 12)  # rays across a pad's width (x) and along its length (z) when closing on the object
+CLOSE_FAR = 1.0  # m: the closing check's rays start this far beyond a finger, outside any object held here
 
 _FACE_NORMALS = np.vstack([-np.eye(3), np.eye(3)])  # box faces 0-2: low x, y, z; 3-5: high x, y, z
 _Y = np.array([0.0, 1.0, 0.0])
@@ -507,15 +508,21 @@ def close_gripper(
     mesh_T_H = _inv(H_T_mesh)
     travel = []
     for finger, sign in ((1, -1.0), (2, 1.0)):
-        origins = _apply(mesh_T_H, grid + [0.0, sign * opening_max / 2, 0.0])
-        dirs = np.broadcast_to(mesh_T_H[:3, :3] @ [0.0, -sign, 0.0], origins.shape)
-        ans = scene.cast_rays(o3d.core.Tensor(np.c_[origins, dirs].astype(np.float32)))
-        t, n = ans["t_hit"].numpy(), ans["primitive_normals"].numpy()
-        k = int(np.argmin(t))
-        if np.isfinite(t[k]) and n[k] @ dirs[k] > 0:
+        dirs = np.broadcast_to(mesh_T_H[:3, :3] @ [0.0, -sign, 0.0], grid.shape)
+        # from outside everything first: the first surface met there is the outer one, where a ray from
+        # the finger could meet a union's inner face first (a rounded box's core) and take it for the
+        # surface of an object wider than the fingers open
+        far = _apply(mesh_T_H, grid + [0.0, sign * (opening_max / 2 + CLOSE_FAR), 0.0])
+        t_out = scene.cast_rays(o3d.core.Tensor(np.c_[far, dirs].astype(np.float32)))["t_hit"].numpy()
+        if np.isfinite(t_out).any() and t_out.min() < CLOSE_FAR:
+            width = 2 * (opening_max / 2 + CLOSE_FAR - float(t_out.min()))
             raise WorldError(
                 f"finger {finger} starts inside the object: it is wider than {1000 * opening_max:.1f} mm at the grasp"
+                f" (about {1000 * width:.1f} mm across the finger's side)"
             )
+        origins = _apply(mesh_T_H, grid + [0.0, sign * opening_max / 2, 0.0])
+        t = scene.cast_rays(o3d.core.Tensor(np.c_[origins, dirs].astype(np.float32)))["t_hit"].numpy()
+        k = int(np.argmin(t))
         if not np.isfinite(t[k]) or t[k] > opening_max:
             raise WorldError(
                 f"finger {finger} closing from {500 * opening_max:.1f} mm meets nothing: the object is not between the fingers"
