@@ -117,6 +117,19 @@ def test_a_push_that_would_end_beside_the_holding_fingers_is_refused_before_anyt
     assert [ph.phase for ph in plan.phases] == list(Phase)
 
 
+def test_a_plan_held_wider_than_the_holding_gripper_opens_is_refused_before_anything_moves(setup):
+    """The planner takes grasps up to the 2018 DMG's 70 mm; the SmartGripper opens 50 mm. The can
+    stand-in is 57.6 mm across its thinnest side: no YuMi holds it so."""
+    ex, shape, cloud, q0 = setup
+    wide = make_box(BOX[0], 0.0576, BOX[2])
+    P, N = wide.sample_surface(8000, rng=0)
+    Gw = Grasp([0, -0.0288, 0], [0, 0.0288, 0], [1, 0, 0, 0])
+    m = Motion("translation", finger1=Gw.g1 + [0.015, 0, 0], finger2=Gw.g2 + [0.015, 0, 0],
+               push_point=np.array([BOX[0] / 2, 0.0, 0.0]), push_direction=np.array([-1.0, 0.0, 0.0]))  # fmt: skip
+    with pytest.raises(PushPlanningError, match="57.6 mm wide; the right gripper opens 50.0 mm at most"):
+        ex.plan(q0, [m], Gw, ObjectCloud(P, N))
+
+
 def test_an_empty_plan_and_a_bad_configuration_are_refused(setup):
     ex, shape, cloud, q0 = setup
     with pytest.raises(ExecutorError, match="no motions"):

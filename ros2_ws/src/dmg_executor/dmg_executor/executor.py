@@ -137,6 +137,17 @@ class Executor:
         q = self.arms.with_finger(self.arms.check_q(q0), self.pusher, 0.0)
         world_T_O = self.arms.tcp_pose(q, self.holder) @ np.linalg.inv(O_T_tcp(Gi))
         pushes = pushes_of(motions, Gi, cloud, self.settings)  # PushPlanningError for a contact out of reach
+        widest = self.arms.closed_opening(self.holder) + 2 * float(
+            self.arms.gripper(self.holder)["stroke_per_finger"]
+        )
+        for p in pushes:  # the planner's limit is the 2018 DMG's 70 mm; the holder's fingers open less
+            for G in (p.before, p.after):
+                if G.width > widest + 1e-4:
+                    raise PushPlanningError(
+                        p.index, "select contact",
+                        f"a grasp of the plan is {1000 * G.width:.1f} mm wide; the {self.holder} gripper opens "
+                        f"{1000 * widest:.1f} mm at most",
+                    )  # fmt: skip
         phases: list[PhasePlan] = []
         world_T_O0 = world_T_O
         self.checker.set_object(cloud.points, self.holder)  # in O; placed at each grasp below
