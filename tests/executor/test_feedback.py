@@ -114,6 +114,10 @@ def test_measuring_before_anchoring_and_bad_settings_are_refused(setup):
     for bad in (-0.1, float("nan")):
         with pytest.raises(ExecutorError, match="show_turn must be 0 or more"):
             LoopSettings(show_turn=bad)
+        with pytest.raises(ExecutorError, match="long_correction_m and long_correction_pct must be positive"):
+            LoopSettings(long_correction_m=bad)
+    with pytest.raises(ExecutorError, match="short_plan and long_correction must be 0 or more"):
+        LoopSettings(long_correction=-1)
     with pytest.raises(ExecutorError, match="unknown corner refinement 'sharp'"):
         TagGrasp(ex, None, lambda q: np.eye(4), 0, 0.03, refine="sharp")
 
@@ -469,11 +473,21 @@ def test_a_long_correction_is_taken_only_when_no_other_target_gives_a_shorter_on
         else:  # the padded plan alone, short enough here, ran
             assert len(answered) == 1 and ran[9] == answered[0] > 2, (ran, answered)
     # the padded plan the only one (no depth fallback): a correction that long is not taken at all
+    # from a grasp that is no miss (the plan in hand ends 1 cm short of Gd: a miss by the default
+    # long_correction_m, so here only beyond 2 cm)
+    answered = []
+    sim = PushSim(ex.arms, shape, q0, H_T_mesh, slip=slip)
+    settings = LoopSettings(keep_line_m=0.0, keep_depth_m=0.0, short_plan=2, long_correction_m=0.02)
+    loop = run_closed_loop(ex, sim, first.motions, GI, deep, cloud, sim.grasp, padded, settings)
+    assert loop.corrections == 0 and "more than 2" in loop.message, loop.message
+    # ... unless the grasp held is a miss (1 cm off, more than the default long_correction_m): a miss
+    # has no success to lose, and a correction of up to long_correction motions is taken
     answered = []
     sim = PushSim(ex.arms, shape, q0, H_T_mesh, slip=slip)
     settings = LoopSettings(keep_line_m=0.0, keep_depth_m=0.0, short_plan=2)
     loop = run_closed_loop(ex, sim, first.motions, GI, deep, cloud, sim.grasp, padded, settings)
-    assert loop.corrections == 0 and "more than 2" in loop.message, loop.message
+    assert loop.corrections == 1 and 2 < answered[0] <= 4, (loop.message, answered)
+    assert sum(r.stage == "correction" for r in loop.reports) > 2, loop.message  # its turns ran too
 
 
 def test_a_last_turn_too_small_to_replan_for_is_not_run():

@@ -23,7 +23,8 @@ planned grasp is looked at again in a new image, `sense_tries` times in all, and
 none comes closer or agrees with another within `agree_m`; a new plan whose pushes the arms cannot make is asked again with the desired
 grasp at the depth held now, within `keep_depth_m`, then on the line an earlier slide ran along,
 within `keep_line_m`; a plan of more than `short_plan` motions is taken only when none of these is
-shorter; with `push_on` a translation measured short while the pusher is still on the object is
+shorter, and a last corrective plan that long only from a grasp off by more than `long_correction_m` or
+`long_correction_pct` (then up to `long_correction` motions); with `push_on` a translation measured short while the pusher is still on the object is
 pushed on by what it lacks). Each detection is published on `~/tag_pose`
 (PoseStamped in the camera's frame, as apriltag_ros gives the tag pose). A tag not seen with the
 pusher parked is looked for with the pusher parked elsewhere (`park_turn`), then with the holder's
@@ -89,7 +90,7 @@ CLOCK_STALL_PUBLISHED = 4  # with a /clock publisher, a stall ends a goal after 
 LOOP = (  # the parameters that are feedback.LoopSettings' (defaults its own; it checks them)
     "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
     "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "keep_line_m", "short_plan", "park_turn", "show_turn",
-    "push_on",
+    "push_on", "long_correction_m", "long_correction_pct", "long_correction",
 )  # fmt: skip
 DEFAULTS = {
     "holder": "right", "pusher": "left", "planner_graphs_service": "/dmg_planner/manage_graphs",

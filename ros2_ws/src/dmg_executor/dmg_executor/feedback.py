@@ -22,8 +22,9 @@ corrected from there (issue 13).
   longer. A replan or correction that cannot be planned or pushed is asked again with nearer
   targets the pushes can serve (`targets`: the desired grasp at the depth held, or on the line of a
   slide along the held face or an earlier push), and a plan of more than `short_plan` motions is
-  taken only when no target gives a shorter one (`_replanned`); a longer correction is not taken,
-  nor a replan with more than one motion more than what is left of the plan in hand (then the plan
+  taken only when no target gives a shorter one (`_replanned`); a longer correction is not taken
+  unless the grasp is off by more than the success tolerance (`long_correction_m`, `_pct`: a miss
+  has no success to lose; then up to `long_correction` motions), nor a replan with more than one motion more than what is left of the plan in hand (then the plan
   in hand goes on from the measured grasp).
   A translation is measured at the end of its push too, the pusher still on the object, and one
   that slid the grasp less than planned is pushed on by what it lacks (`push_on`, `_pushed_on`).
@@ -93,6 +94,11 @@ class LoopSettings:
     # a replan or correction of at most this many motions is taken at once; a longer replan only when no
     # other target (keep_depth_m, keep_line_m) gives a shorter plan, a longer correction never
     short_plan: int = 2
+    # ... but a correction from a grasp this far off Gd (err_p, or err_o %: the benchmarks' and the demo's
+    # success tolerance) may take up to long_correction motions: a miss has no success to lose
+    long_correction_m: float = 0.003
+    long_correction_pct: float = 3.0
+    long_correction: int = 4
     # a translation is measured with the pusher still on the object at the end of its push, and one that
     # slid the grasp less than planned (by more than replan_tol_m, at most offset_max_m) is pushed on by
     # what it lacks before the pad lets go (Executor.push_on): a completed end a few mm beyond the true
@@ -114,8 +120,12 @@ class LoopSettings:
             raise ExecutorError(f"park_turn must be 0 or more, got {self.park_turn}")
         if not self.show_turn >= 0:
             raise ExecutorError(f"show_turn must be 0 or more, got {self.show_turn}")
-        if self.short_plan < 0:
-            raise ExecutorError(f"short_plan must be 0 or more, got {self.short_plan}")
+        if self.short_plan < 0 or self.long_correction < 0:
+            raise ExecutorError(
+                f"short_plan and long_correction must be 0 or more, got {self.short_plan}, {self.long_correction}"
+            )
+        if not (self.long_correction_m > 0 and self.long_correction_pct > 0):
+            raise ExecutorError("long_correction_m and long_correction_pct must be positive")
         if not (self.keep_depth_m >= 0 and self.keep_line_m >= 0):
             raise ExecutorError(
                 "keep_depth_m and keep_line_m must be 0 or more (0: the desired grasp always)"
@@ -579,11 +589,21 @@ def run_closed_loop(
             close = e_p <= s.goal_tol_m and e_o <= s.goal_tol_pct
             if close or not measured or corrections >= s.max_corrections:
                 break
+            missed = e_p > s.long_correction_m or e_o > s.long_correction_pct
             try:
                 snapped = onto_cloud(G, cloud)
                 remaining, ready = _replanned(
-                    ex, robot, replan, snapped, Gd, cloud, offset, s, pushed, at_most=s.short_plan
-                )  # a correction's detour risks more than the few mm it would fix
+                    ex,
+                    robot,
+                    replan,
+                    snapped,
+                    Gd,
+                    cloud,
+                    offset,
+                    s,
+                    pushed,
+                    at_most=max(s.short_plan, s.long_correction) if missed else s.short_plan,
+                )  # fmt: skip  (a correction's detour risks more than the few mm it would fix, unless it is a miss)
                 stage = "correction"
             except (PlannerError, ExecutorError) as e:
                 message = f"no corrective plan the arms can carry out from the measured grasp: {e}"
