@@ -556,7 +556,9 @@ def test_a_replan_longer_than_the_plan_in_hand_by_two_motions_is_not_taken(setup
 
     sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel(**SLIP))
     plan_in_hand = [*motions, Motion("rotation", angle=turn)]
-    loop = run_closed_loop(ex, sim, plan_in_hand, GI, rotated, cloud, sim.grasp, detour, LoopSettings())
+    # (the long correction from a miss off: this test is the replan's rule, the one before the correction's)
+    settings = LoopSettings(long_correction=0)
+    loop = run_closed_loop(ex, sim, plan_in_hand, GI, rotated, cloud, sim.grasp, detour, settings)
     assert sim.held and asked, loop.message
     assert loop.replans == 0 and loop.motions_done == len(plan_in_hand), loop.message
     assert "more than 2" in loop.message, loop.message
