@@ -146,3 +146,25 @@ def test_stamps_going_back_restart_completion(stream):
     stream.until(lambda: stream.po[-1].header.stamp.sec < first - 50, "a Po of the replayed timeline")
     assert "joint_states stamps went back" in stream.perception.output()
     assert stream.perception.proc.poll() is None
+
+
+def test_a_depth_frame_that_comes_before_its_camera_info_and_joint_state_waits_for_them(stream):
+    """Topics arrive in no set order: a bag's first depth frame can reach the node before the camera_info
+    and the joint state of its time. It waits for them instead of being skipped, and the first Pv is that
+    frame's. Catches the frame dropped ("no camera_info yet"), which made the bag replay test miss the
+    bag's first frame now and then."""
+    s = stream
+    stamp = Time(nanoseconds=s.node.get_clock().now().nanoseconds).to_msg()
+    depth = fill_image(Image(), s.depth, "16UC1", "kinect_depth_optical_frame", stamp)
+    start = len(s.perception.output())
+    deadline = time.monotonic() + TIMEOUT
+    while "a depth frame waits" not in s.perception.output()[start:]:  # the depth frame alone
+        assert time.monotonic() < deadline, s.perception.output()
+        s.pub_depth.publish(depth)
+        s.node.test_executor.spin_once(timeout_sec=0.1)
+    while not s.pv:  # then its joint state and camera_info, no other depth frame
+        assert time.monotonic() < deadline and s.perception.proc.poll() is None, s.perception.output()
+        s.pub_js.publish(_joint_state(s.scene, stamp))
+        s.pub_info.publish(_camera_info(s.scene))
+        s.node.test_executor.spin_once(timeout_sec=0.1)
+    assert (s.pv[0].header.stamp.sec, s.pv[0].header.stamp.nanosec) == (stamp.sec, stamp.nanosec)

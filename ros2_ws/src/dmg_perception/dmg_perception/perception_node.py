@@ -158,6 +158,9 @@ class PerceptionNode(Node):
         self.joint_msgs: collections.deque = collections.deque(maxlen=200)
         self.last_completion = -np.inf
         self.last_depth_stamp = -np.inf
+        # the newest depth frame that came before the camera_info or the joint state of its time (topics
+        # arrive in no set order: a bag's first frame can come first); taken up when they arrive
+        self.waiting: Image | None = None
         self.completion_lock = threading.Lock()  # one completion at a time (worker or service)
         self.job_ready = threading.Condition()
         self.job = None  # the newest (Pv, stamp, frame, pads, generation) waiting for the worker
@@ -206,6 +209,7 @@ class PerceptionNode(Node):
             self.self_filter = SelfFilter(
                 camera, self.param("margin"), self.param("gripper_margin"), self.param("padding")
             )
+        self.take_up_waiting()
 
     def on_joint_state(self, msg: JointState) -> None:
         t = stamp_seconds(msg.header.stamp)
@@ -221,6 +225,7 @@ class PerceptionNode(Node):
         self.last_joint_stamp = t
         self.joint_stamps.append(t)
         self.joint_msgs.append(msg)
+        self.take_up_waiting()
 
     def joint_state_at(self, t: float) -> JointState | None:
         """The buffered joint state nearest to time t, if within max_stamp_skew."""
@@ -232,12 +237,27 @@ class PerceptionNode(Node):
         return self.joint_msgs[best] if abs(stamps[best] - t) <= self.param("max_stamp_skew") else None
 
     def on_depth(self, msg: Image) -> None:
+        t = stamp_seconds(msg.header.stamp)
+        behind = self.last_joint_stamp is None or self.last_joint_stamp < t + self.param("max_stamp_skew")
+        if self.camera is None or (self.joint_state_at(t) is None and behind):
+            self.get_logger().info(
+                "a depth frame waits for its camera_info and joint state", throttle_duration_sec=2.0
+            )
+            self.waiting = msg
+            return
+        self.waiting = None
         try:
             self.process(msg)
         except (PerceptionError, ValueError, KeyError) as e:
             self.get_logger().warn(f"depth frame skipped: {e}", throttle_duration_sec=2.0)
         except Exception as e:  # never die of a frame
             self.get_logger().error(f"depth frame failed: {e!r}", throttle_duration_sec=2.0)
+
+    def take_up_waiting(self) -> None:
+        """The waiting depth frame, once its camera_info and joint state are here (or can no longer come:
+        then it is processed, and skipped with the reason)."""
+        if self.waiting is not None:
+            self.on_depth(self.waiting)
 
     def restart_timeline(self, t: float) -> None:
         """Depth stamps went back to t: forget the completion timer, the queued view and later joint states."""
