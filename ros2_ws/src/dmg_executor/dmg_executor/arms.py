@@ -235,6 +235,10 @@ class DualArm:
         """Distance between one gripper's pads at zero finger travel [m] (0 on the YuMi)."""
         return float(self.gripper(side).get("closed_opening", 0.0))
 
+    def widest_opening(self, side: str) -> float:
+        """Distance between one gripper's pads fully open [m]: closed_opening + 2 x stroke_per_finger."""
+        return self.closed_opening(side) + 2 * float(self.gripper(side)["stroke_per_finger"])
+
     def opening(self, q: np.ndarray, side: str) -> float:
         """Distance between one gripper's pads at q [m]: closed_opening + 2 x the finger travel."""
         return self.closed_opening(side) + 2 * self.finger(q, side)

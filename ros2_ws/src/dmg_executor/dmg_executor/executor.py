@@ -137,9 +137,7 @@ class Executor:
         q = self.arms.with_finger(self.arms.check_q(q0), self.pusher, 0.0)
         world_T_O = self.arms.tcp_pose(q, self.holder) @ np.linalg.inv(O_T_tcp(Gi))
         pushes = pushes_of(motions, Gi, cloud, self.settings)  # PushPlanningError for a contact out of reach
-        widest = self.arms.closed_opening(self.holder) + 2 * float(
-            self.arms.gripper(self.holder)["stroke_per_finger"]
-        )
+        widest = self.arms.widest_opening(self.holder)
         for p in pushes:  # the planner's limit is the 2018 DMG's 70 mm; the holder's fingers open less
             for G in (p.before, p.after):
                 if G.width > widest + 1e-4:

@@ -589,21 +589,14 @@ def run_closed_loop(
             close = e_p <= s.goal_tol_m and e_o <= s.goal_tol_pct
             if close or not measured or corrections >= s.max_corrections:
                 break
+            # a correction's detour risks more than the few mm it would fix, unless the grasp is a miss
             missed = e_p > s.long_correction_m or e_o > s.long_correction_pct
+            at_most = max(s.short_plan, s.long_correction) if missed else s.short_plan
             try:
                 snapped = onto_cloud(G, cloud)
                 remaining, ready = _replanned(
-                    ex,
-                    robot,
-                    replan,
-                    snapped,
-                    Gd,
-                    cloud,
-                    offset,
-                    s,
-                    pushed,
-                    at_most=max(s.short_plan, s.long_correction) if missed else s.short_plan,
-                )  # fmt: skip  (a correction's detour risks more than the few mm it would fix, unless it is a miss)
+                    ex, robot, replan, snapped, Gd, cloud, offset, s, pushed, at_most=at_most
+                )
                 stage = "correction"
             except (PlannerError, ExecutorError) as e:
                 message = f"no corrective plan the arms can carry out from the measured grasp: {e}"
