@@ -352,6 +352,16 @@ def test_the_learned_offset_lengthens_a_push_by_what_its_own_point_needs():
     assert abs(extra(slide(-0.100))) < 1e-12  # 20 mm away: beyond offset_reach_m
 
 
+def between_the_fingers(G: Grasp, Gd: Grasp) -> Motion:
+    """A translation from G to Gd pushed at G's centre, inside the holding gripper's reach (no pusher
+    gets there), along the way from G to Gd as the planner would give it."""
+    t = Gd.g1 - G.g1
+    c = (G.g1 + G.g2) / 2
+    return Motion(
+        "translation", finger1=Gd.g1, finger2=Gd.g2, push_point=c, push_direction=-t / np.linalg.norm(t)
+    )
+
+
 def test_a_replan_whose_pushes_cannot_be_made_is_dropped_for_the_plan_in_hand(setup):
     """Bug it catches: a replan taken without checking its pushes. 40 % of every push slips away, so
     the loop asks for a replan after the first motion; the planner answers with a translation
@@ -366,10 +376,7 @@ def test_a_replan_whose_pushes_cannot_be_made_is_dropped_for_the_plan_in_hand(se
     sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel(**SLIP))
 
     def unreachable(G, Gd):
-        c = (G.g1 + G.g2) / 2  # the push point at the grasp centre: inside the holding gripper's reach
-        return [
-            Motion("translation", finger1=Gd.g1, finger2=Gd.g2, push_point=c, push_direction=[-1.0, 0, 0])
-        ]
+        return [between_the_fingers(G, Gd)]
 
     loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, sim.grasp, unreachable, LoopSettings())
     assert loop.replans == 0 and "replans failed" in loop.message, loop.message
@@ -402,10 +409,7 @@ def test_a_correction_that_cannot_be_pushed_is_asked_again_at_the_depth_held_now
     def depth_unreachable(G, Gd):
         asked.append(Gd)
         if abs(((G.g1 + G.g2) / 2 - (Gd.g1 + Gd.g2) / 2)[2]) > 1e-4:
-            c = (G.g1 + G.g2) / 2
-            return [
-                Motion("translation", finger1=Gd.g1, finger2=Gd.g2, push_point=c, push_direction=[-1.0, 0, 0])
-            ]
+            return [between_the_fingers(G, Gd)]
         return real(G, Gd)
 
     ends = {}

@@ -283,7 +283,8 @@ def _replanned(
 def retargeted(motions: list[Motion], planned: Grasp, G: Grasp) -> list[Motion]:
     """The rest of a plan made from `planned`, as it runs from the grasp G measured instead: its first
     rotation turns to the orientation the plan had after it (its angle plus G's turn off `planned`
-    about the grasp line). Translations need nothing: they lead to the plan's fingertips from anywhere."""
+    about the grasp line). Translations need nothing here: the executor aims each at the plan's
+    fingertips from wherever it starts (push.translation_push)."""
     out = list(motions)
     for i, m in enumerate(out):
         if m.type == "rotation":

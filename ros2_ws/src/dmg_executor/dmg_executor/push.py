@@ -29,13 +29,18 @@ from dmg_executor.exceptions import PushPlanningError
 from dmg_perception.shapes import pose
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.geometry import axis_angle_matrix, unit
+from dmg_planner.graph import motion_cone_ok
 from dmg_planner.grasp import Grasp
 from dmg_planner.gripper import PAD_FLAT_MIN_F, GripperModel, pad_normal
 from dmg_planner.motions import Motion
+from dmg_planner.params import DMGParams
 
 FINGER_DEPTH = 0.008  # pad thickness: closed pads' outer faces lie this far from the tcp along +-y [m]
 # the holding gripper's pusher_can_reach: the band beside its fingers behind their tips no pusher reaches
 REACH = GripperModel.from_config()
+# a translation whose start G is this far off the plan's push direction (its fingertips' way to the
+# plan's, a measured grasp) is pushed along that way instead, from its own push point
+RETARGET_COS = float(np.cos(np.radians(1.0)))
 X_AXIS, Z_AXIS = np.eye(3)[0], np.eye(3)[2]
 
 
@@ -197,8 +202,31 @@ def translation_push(
     t = np.asarray(m.finger1, float) - G.g1
     d = unit(np.asarray(m.push_direction, float))
     c = np.asarray(m.push_point, float)
-    n = -d if cloud is None else pad_normal(cloud, cloud.nearest(c[None])[1][0], -d, s.flat_min_f)
     after = grasp_after(G, m)
+    if cloud is not None and np.linalg.norm(t) > 1e-6 and -unit(t) @ d < RETARGET_COS:
+        try:  # G is not where the plan has the motion start (a measured grasp): aim at its fingertips
+            return _translation_push(index, -unit(t), _push_point(index, cloud, G, t), t, G, after, cloud, s)
+        except PushPlanningError:
+            pass  # that push cannot be pressed: the planned one, which ends beside the fingertips
+    return _translation_push(index, d, c, t, G, after, cloud, s)
+
+
+def _push_point(index: int, cloud: ObjectCloud, G: Grasp, t: np.ndarray) -> np.ndarray:
+    """The planner's push point of the translation t from G (ObjectCloud.push_point: the ray from the
+    grasp centre along t), or PushPlanningError where the ray meets no surface or the surface there
+    fails the motion cone test (3) (graph.motion_cone_ok with the default parameters)."""
+    pp = cloud.push_point(G.g1[None], G.g2[None], t[None])
+    if not motion_cone_ok(cloud, DMGParams(), pp, t[None])[0]:
+        raise PushPlanningError(
+            index, "select contact", "the retargeted push has no push point that (3) accepts"
+        )
+    return cloud.points[int(pp[0])].copy()
+
+
+def _translation_push(
+    index: int, d: np.ndarray, c: np.ndarray, t: np.ndarray, G: Grasp, after: Grasp, cloud, s: PushSettings
+) -> Push:
+    n = -d if cloud is None else pad_normal(cloud, cloud.nearest(c[None])[1][0], -d, s.flat_min_f)
     check_reach(index, "translation", c, G, s.reach, after=after, normal_O=n)
     return Push(index, MotionType.TRANSLATION, c, d, n, float(np.linalg.norm(t)), 0.0, G, after)
 
