@@ -13,7 +13,7 @@ import pytest
 from dmg_executor.arms import DualArm
 from dmg_executor.exceptions import ExecutorError, PushPlanningError
 from dmg_executor.executor import Executor
-from dmg_executor.push import Phase, PushSettings, translation_push
+from dmg_executor.push import O_T_tcp, Phase, PushSettings, translation_push
 from dmg_executor.sim import HOLD_ARMS, PushSim
 from dmg_executor.world import SlipModel
 from dmg_perception.shapes import make_box
@@ -178,6 +178,48 @@ def test_a_push_that_no_try_plans_is_summed_up_in_a_few_reasons():
     assert "1 x contact:" in text and "300 x approach: the hand at target 0" in text
     assert text.endswith("50 more (1 other reasons)")
     assert len(text) < 400
+
+
+def test_a_push_15_degrees_off_the_faces_normal_carries_the_box_along_it(setup):
+    """Bug it catches: the sim's pad carried the object only over the share of each sub-step that the
+    depth-weighted mean penetration gave, less than the deepest sample's where the pad meets the face
+    a hair tilted (as IK leaves it), so a slanted push left a third of its travel along the face
+    behind: this one, 15 degrees off the face's normal and well inside its friction cone (mu 0.7),
+    ended 1.9 mm short across. Sticking, the box follows the pad to the planned fingertips."""
+    ex, shape, cloud, q0 = setup
+    t = np.array([0.015, 0.0, -0.004])
+    pp = int(cloud.push_point(GI.g1[None], GI.g2[None], t[None])[0])
+    m = Motion(
+        "translation", finger1=GI.g1 + t, finger2=GI.g2 + t, push_point=cloud.points[pp],
+        push_direction=-t / np.linalg.norm(t),
+    )  # fmt: skip
+    _, sim = run(setup, [m])
+    assert sim.held
+    assert np.linalg.norm(sim.grasp().g1 - m.finger1) < 0.0006, sim.grasp().g1
+    assert err_o_percent(sim.grasp().q_wxyz, GI.q_wxyz) < 0.5
+
+
+def test_a_translation_from_a_measured_grasp_off_its_start_ends_at_the_plans_fingertips(setup):
+    """Bug it catches: a translation of a plan made from GI run from a grasp measured 4 mm deeper
+    (the closed loop goes on with the plan in hand) pushed along the plan's direction by the
+    distance left, so it ended as far off the plan's fingertips as it started, beside them. Aimed at
+    them from where it starts (its push point on the ray from that grasp's centre, as the planner
+    casts it), the box ends within 2 mm of where the plan has it (a push 15 degrees off the face's
+    normal, as this one, slides the pad a little along the face before it sticks: the same push
+    from GI ends 2 mm short across it too)."""
+    ex, shape, cloud, q0 = setup
+    G = Grasp(GI.g1 + [0, 0, 0.004], GI.g2 + [0, 0, 0.004], GI.q_wxyz)
+    m = slide(0.015, BOX[0] / 2, -1.0)
+    p = translation_push(0, m, G, cloud)
+    t = m.finger1 - G.g1
+    assert np.allclose(p.direction_O, -t / np.linalg.norm(t), atol=1e-9)
+    r = p.contact_O - (G.g1 + G.g2) / 2  # on the ray from G's centre along t
+    assert np.linalg.norm(np.cross(r, t)) / np.linalg.norm(t) < 0.002, p.contact_O
+    plan = ex.plan(q0, [m], G, cloud)
+    sim = PushSim(ex.arms, shape, q0, np.linalg.inv(O_T_tcp(G)), slip=SlipModel.exact())
+    assert len(ex.run(sim, plan)) == len(plan.phases) and sim.held
+    end = O_T_tcp(G) @ np.r_[sim.grasp().g1, 1.0]  # sim.grasp() is in the tcp frame at its start
+    assert np.linalg.norm(end[:3] - m.finger1) < 0.002, end[:3]
 
 
 def test_a_translations_pad_is_square_to_the_push_where_the_cloud_is_reconstructed(setup):

@@ -375,8 +375,8 @@ class _Patch:
         s_lo, s_hi: the samples' extent along t [m].
         depth: the displacement along m at r that undoes the penetration [m] (depth-weighted mean).
         delta: the pusher's displacement at r over the sub-step (x, z) [m].
-        share: the share of the sub-step spent in contact: depth / (delta . m), within [0, 1]; 0 when the
-            pusher does not move into the face at r.
+        share: the share of the sub-step spent in contact: the deepest sample's depth / (delta . m),
+            within [0, 1]; 0 when the pusher does not move into the face at r.
         X: the pusher's planar motion over that share, as a scaled twist (vx, vz, c omega) [m].
     """
 
@@ -406,7 +406,10 @@ def _patch(r: np.ndarray, m: np.ndarray, depth: np.ndarray, D: np.ndarray, c: fl
     r3 = w @ r
     delta = (r3 - _apply(_inv(D), r3[None])[0])[[0, 2]]  # the pusher's displacement at r3 [m, H]
     r2, d_c, into = r3[[0, 2]], float(w @ dn), float(delta @ m2)
-    share = min(1.0, d_c / into) if into > MIN_MOTION else 0.0
+    # contact began when the deepest sample touched: the pad carries the object from then on (the
+    # depth-weighted mean, less than the deepest where the pad meets the face a little tilted, left a
+    # third of a slanted push's travel along the face behind at every sub-step)
+    share = min(1.0, float(dn.max()) / into) if into > MIN_MOTION else 0.0
     omega = math.atan2(D[0, 2] - D[2, 0], D[0, 0] + D[2, 2])  # the pusher's turn about y [rad]
     X = share * np.array([delta[0] - omega * r2[1], delta[1] + omega * r2[0], c * omega])
     s_i = r[:, [0, 2]] @ t
