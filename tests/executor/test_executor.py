@@ -204,9 +204,7 @@ def test_a_translation_from_a_measured_grasp_off_its_start_ends_at_the_plans_fin
     (the closed loop goes on with the plan in hand) pushed along the plan's direction by the
     distance left, so it ended as far off the plan's fingertips as it started, beside them. Aimed at
     them from where it starts (its push point on the ray from that grasp's centre, as the planner
-    casts it), the box ends within 2 mm of where the plan has it (a push 15 degrees off the face's
-    normal, as this one, slides the pad a little along the face before it sticks: the same push
-    from GI ends 2 mm short across it too)."""
+    casts it), the box ends where the plan has it."""
     ex, shape, cloud, q0 = setup
     G = Grasp(GI.g1 + [0, 0, 0.004], GI.g2 + [0, 0, 0.004], GI.q_wxyz)
     m = slide(0.015, BOX[0] / 2, -1.0)
@@ -219,7 +217,7 @@ def test_a_translation_from_a_measured_grasp_off_its_start_ends_at_the_plans_fin
     sim = PushSim(ex.arms, shape, q0, np.linalg.inv(O_T_tcp(G)), slip=SlipModel.exact())
     assert len(ex.run(sim, plan)) == len(plan.phases) and sim.held
     end = O_T_tcp(G) @ np.r_[sim.grasp().g1, 1.0]  # sim.grasp() is in the tcp frame at its start
-    assert np.linalg.norm(end[:3] - m.finger1) < 0.002, end[:3]
+    assert np.linalg.norm(end[:3] - m.finger1) < 0.0006, end[:3]
 
 
 def test_a_translations_pad_is_square_to_the_push_where_the_cloud_is_reconstructed(setup):

@@ -224,8 +224,17 @@ def _push_point(index: int, cloud: ObjectCloud, G: Grasp, t: np.ndarray) -> np.n
 
 
 def _translation_push(
-    index: int, d: np.ndarray, c: np.ndarray, t: np.ndarray, G: Grasp, after: Grasp, cloud, s: PushSettings
+    index: int,
+    d: np.ndarray,
+    c: np.ndarray,
+    t: np.ndarray,
+    G: Grasp,
+    after: Grasp,
+    cloud: ObjectCloud | None,
+    s: PushSettings,
 ) -> Push:
+    """The push of translation t from G pressed at c along d, its pad laid as PushSettings.flat_min_f
+    says; PushPlanningError where no pusher can press there (check_reach)."""
     n = -d if cloud is None else pad_normal(cloud, cloud.nearest(c[None])[1][0], -d, s.flat_min_f)
     check_reach(index, "translation", c, G, s.reach, after=after, normal_O=n)
     return Push(index, MotionType.TRANSLATION, c, d, n, float(np.linalg.norm(t)), 0.0, G, after)
