@@ -199,6 +199,27 @@ def test_a_push_15_degrees_off_the_faces_normal_carries_the_box_along_it(setup):
     assert err_o_percent(sim.grasp().q_wxyz, GI.q_wxyz) < 0.5
 
 
+def test_a_push_25_degrees_off_the_faces_normal_does_not_turn_the_box(setup):
+    """Bug it catches: where the pad's patch tilted against the face (the object turned a little
+    under it), the sim pushed at the patch's depth-weighted centre by its mean depth and pushed the
+    rest of the penetration out without friction, a push along the normal that turned the box further
+    every sub-step: this push, 25 degrees off the face's normal (inside mu 0.7), turned the box by
+    5.8 degrees and ended 4.3 mm off. A tilted rigid pad touches at its deepest point; pushed there,
+    the contact turns the face back flush, and the box follows the pad to the planned fingertips."""
+    ex, shape, cloud, q0 = setup
+    a = np.radians(25.0)
+    t = 0.015 * np.array([np.cos(a), 0.0, -np.sin(a)])
+    pp = int(cloud.push_point(GI.g1[None], GI.g2[None], t[None])[0])
+    m = Motion(
+        "translation", finger1=GI.g1 + t, finger2=GI.g2 + t, push_point=cloud.points[pp],
+        push_direction=-t / np.linalg.norm(t),
+    )  # fmt: skip
+    _, sim = run(setup, [m])
+    assert sim.held
+    assert np.linalg.norm(sim.grasp().g1 - m.finger1) < 0.0006, sim.grasp().g1
+    assert err_o_percent(sim.grasp().q_wxyz, GI.q_wxyz) < 0.5
+
+
 def test_a_translation_from_a_measured_grasp_off_its_start_ends_at_the_plans_fingertips(setup):
     """Bug it catches: a translation of a plan made from GI run from a grasp measured 4 mm deeper
     (the closed loop goes on with the plan in hand) pushed along the plan's direction by the

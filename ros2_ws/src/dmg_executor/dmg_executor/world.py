@@ -378,6 +378,9 @@ class _Patch:
         share: the share of the sub-step spent in contact: the deepest sample's depth / (delta . m),
             within [0, 1]; 0 when the pusher does not move into the face at r.
         X: the pusher's planar motion over that share, as a scaled twist (vx, vz, c omega) [m].
+        deepest: the deepest sample (x, z) [m], where the patch touches when it tilts against the face.
+        depth_max: the displacement along m at `deepest` that undoes its penetration [m].
+        delta_deepest: the pusher's displacement at `deepest` over the sub-step (x, z) [m].
     """
 
     r: np.ndarray
@@ -390,6 +393,9 @@ class _Patch:
     delta: np.ndarray
     share: float
     X: np.ndarray
+    deepest: np.ndarray
+    depth_max: float
+    delta_deepest: np.ndarray
 
 
 def _patch(r: np.ndarray, m: np.ndarray, depth: np.ndarray, D: np.ndarray, c: float) -> _Patch:
@@ -413,7 +419,12 @@ def _patch(r: np.ndarray, m: np.ndarray, depth: np.ndarray, D: np.ndarray, c: fl
     omega = math.atan2(D[0, 2] - D[2, 0], D[0, 0] + D[2, 2])  # the pusher's turn about y [rad]
     X = share * np.array([delta[0] - omega * r2[1], delta[1] + omega * r2[0], c * omega])
     s_i = r[:, [0, 2]] @ t
-    return _Patch(r2, m2, t, float(r2 @ m2), float(s_i.min()), float(s_i.max()), d_c, delta, share, X)
+    k = int(np.argmax(dn))
+    delta_k = (r[k] - _apply(_inv(D), r[k][None])[0])[[0, 2]]
+    return _Patch(
+        r2, m2, t, float(r2 @ m2), float(s_i.min()), float(s_i.max()), d_c, delta, share, X,
+        r[k, [0, 2]], float(dn[k]), delta_k,
+    )  # fmt: skip
 
 
 def _patch_twist(p: _Patch, mu: float, c: float) -> np.ndarray | None:
@@ -426,7 +437,10 @@ def _patch_twist(p: _Patch, mu: float, c: float) -> np.ndarray | None:
     2. Sliding flush: the object turns with the pusher (u_3 = X_3) and the patch slides along t, f on
        the cone's edge m + sigma mu t (sigma: the side sticking needed) scaled so that the object
        moves by `depth` along m at r; its line must cross the patch, the object lag the pusher.
-    3. Otherwise the patch tilts against the face: one point contact at r (`_coulomb_twist`).
+    3. Otherwise the patch tilts against the face: one point contact at its deepest sample, pushed
+       out by its depth (`_coulomb_twist`). (At the depth-weighted centre by the mean depth, the
+       rest was pushed out without friction: a push along the normal that turned a face met off
+       the pivot's foot further every sub-step, 5.8 degrees over a push 25 degrees off its normal.)
     """
     f = p.X[:2]
     fn, ft = float(f @ p.m), float(f @ p.t)
@@ -440,7 +454,7 @@ def _patch_twist(p: _Patch, mu: float, c: float) -> np.ndarray | None:
         slip = alpha * sigma * mu - p.X[2] * p.h / c - p.share * float(p.delta @ p.t)
         if p.s_lo <= s <= p.s_hi and sigma * slip <= 0:
             return np.array([*(alpha * (p.m + sigma * mu * p.t)), p.X[2]])
-    return _coulomb_twist(p.r, p.m, p.depth, p.delta, mu, c)
+    return _coulomb_twist(p.deepest, p.m, p.depth_max, p.delta_deepest, mu, c)
 
 
 def _coulomb_twist(
