@@ -180,14 +180,11 @@ def test_a_push_that_no_try_plans_is_summed_up_in_a_few_reasons():
     assert len(text) < 400
 
 
-def test_a_push_15_degrees_off_the_faces_normal_carries_the_box_along_it(setup):
-    """Bug it catches: the sim's pad carried the object only over the share of each sub-step that the
-    depth-weighted mean penetration gave, less than the deepest sample's where the pad meets the face
-    a hair tilted (as IK leaves it), so a slanted push left a third of its travel along the face
-    behind: this one, 15 degrees off the face's normal and well inside its friction cone (mu 0.7),
-    ended 1.9 mm short across. Sticking, the box follows the pad to the planned fingertips."""
-    ex, shape, cloud, q0 = setup
-    t = np.array([0.015, 0.0, -0.004])
+def assert_slid_to_its_fingertips(setup, t: np.ndarray) -> None:
+    """The translation t from GI, pressed where the ray from GI's centre along t meets the box (as
+    the planner casts it), run on the exact sim: the box is held, ends with the fingertips within
+    0.6 mm of GI's moved by t, and is not turned (err_o under 0.5 %)."""
+    _, _, cloud, _ = setup
     pp = int(cloud.push_point(GI.g1[None], GI.g2[None], t[None])[0])
     m = Motion(
         "translation", finger1=GI.g1 + t, finger2=GI.g2 + t, push_point=cloud.points[pp],
@@ -197,6 +194,15 @@ def test_a_push_15_degrees_off_the_faces_normal_carries_the_box_along_it(setup):
     assert sim.held
     assert np.linalg.norm(sim.grasp().g1 - m.finger1) < 0.0006, sim.grasp().g1
     assert err_o_percent(sim.grasp().q_wxyz, GI.q_wxyz) < 0.5
+
+
+def test_a_push_15_degrees_off_the_faces_normal_carries_the_box_along_it(setup):
+    """Bug it catches: the sim's pad carried the object only over the share of each sub-step that the
+    depth-weighted mean penetration gave, less than the deepest sample's where the pad meets the face
+    a hair tilted (as IK leaves it), so a slanted push left a third of its travel along the face
+    behind: this one, 15 degrees off the face's normal and well inside its friction cone (mu 0.7),
+    ended 1.9 mm short across. Sticking, the box follows the pad to the planned fingertips."""
+    assert_slid_to_its_fingertips(setup, np.array([0.015, 0.0, -0.004]))
 
 
 def test_a_push_25_degrees_off_the_faces_normal_does_not_turn_the_box(setup):
@@ -206,18 +212,8 @@ def test_a_push_25_degrees_off_the_faces_normal_does_not_turn_the_box(setup):
     every sub-step: this push, 25 degrees off the face's normal (inside mu 0.7), turned the box by
     5.8 degrees and ended 4.3 mm off. A tilted rigid pad touches at its deepest point; pushed there,
     the contact turns the face back flush, and the box follows the pad to the planned fingertips."""
-    ex, shape, cloud, q0 = setup
     a = np.radians(25.0)
-    t = 0.015 * np.array([np.cos(a), 0.0, -np.sin(a)])
-    pp = int(cloud.push_point(GI.g1[None], GI.g2[None], t[None])[0])
-    m = Motion(
-        "translation", finger1=GI.g1 + t, finger2=GI.g2 + t, push_point=cloud.points[pp],
-        push_direction=-t / np.linalg.norm(t),
-    )  # fmt: skip
-    _, sim = run(setup, [m])
-    assert sim.held
-    assert np.linalg.norm(sim.grasp().g1 - m.finger1) < 0.0006, sim.grasp().g1
-    assert err_o_percent(sim.grasp().q_wxyz, GI.q_wxyz) < 0.5
+    assert_slid_to_its_fingertips(setup, 0.015 * np.array([np.cos(a), 0.0, -np.sin(a)]))
 
 
 def test_a_translation_from_a_measured_grasp_off_its_start_ends_at_the_plans_fingertips(setup):

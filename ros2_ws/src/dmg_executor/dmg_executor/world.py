@@ -409,18 +409,17 @@ def _patch(r: np.ndarray, m: np.ndarray, depth: np.ndarray, D: np.ndarray, c: fl
     t = np.array([-m2[1], m2[0]])
     dn = depth / n
     w = dn / dn.sum()
-    r3 = w @ r
-    delta = (r3 - _apply(_inv(D), r3[None])[0])[[0, 2]]  # the pusher's displacement at r3 [m, H]
-    r2, d_c, into = r3[[0, 2]], float(w @ dn), float(delta @ m2)
+    k = int(np.argmax(dn))  # the deepest sample
+    at = np.stack([w @ r, r[k]])  # the depth-weighted centre r3 and the deepest sample
+    delta, delta_k = (at - _apply(_inv(D), at))[:, [0, 2]]  # the pusher's displacement there [m, H]
+    r2, d_c, into = at[0, [0, 2]], float(w @ dn), float(delta @ m2)
     # contact began when the deepest sample touched: the pad carries the object from then on (the
     # depth-weighted mean, less than the deepest where the pad meets the face a little tilted, left a
     # third of a slanted push's travel along the face behind at every sub-step)
-    share = min(1.0, float(dn.max()) / into) if into > MIN_MOTION else 0.0
+    share = min(1.0, float(dn[k]) / into) if into > MIN_MOTION else 0.0
     omega = math.atan2(D[0, 2] - D[2, 0], D[0, 0] + D[2, 2])  # the pusher's turn about y [rad]
     X = share * np.array([delta[0] - omega * r2[1], delta[1] + omega * r2[0], c * omega])
     s_i = r[:, [0, 2]] @ t
-    k = int(np.argmax(dn))
-    delta_k = (r[k] - _apply(_inv(D), r[k][None])[0])[[0, 2]]
     return _Patch(
         r2, m2, t, float(r2 @ m2), float(s_i.min()), float(s_i.max()), d_c, delta, share, X,
         r[k, [0, 2]], float(dn[k]), delta_k,
