@@ -494,6 +494,47 @@ def test_a_long_correction_is_taken_only_when_no_other_target_gives_a_shorter_on
     assert sum(r.stage == "correction" for r in loop.reports) > 2, loop.message  # its turns ran too
 
 
+def test_a_correction_to_a_target_no_nearer_than_the_grasp_held_is_not_made(setup):
+    """The desired grasp lies 2.5 mm deeper than the grasp held and the plan slides 1 cm towards it,
+    10 % of which the release takes back. A planner stand-in answers a depth change with a push
+    between the holding fingers (as above): only the depth-held and slide-line targets can be
+    pushed, and each is as far from the desired grasp as the 2.5 mm the grasp already lacks. With
+    LoopSettings.correction_gain_m (1 mm) the loop makes no correction and ends where the slide left
+    it; with 0 it slides the last millimetre to a target that leaves the depth as it is. Catches a
+    correction spent on a target that cannot bring the grasp nearer (each push adds its own error:
+    such corrections turned a 2.3 mm grasp into a 3.1 mm miss on the closed-loop benchmark)."""
+    ex, shape, _, q0, _, _ = setup
+    dz = 0.0025
+    H_T_mesh = H_T_MESH.copy()
+    H_T_mesh[2, 3] -= dz
+    P, N = shape.sample_surface(8000, rng=0)
+    cloud = ObjectCloud(P @ H_T_mesh[:3, :3].T + H_T_mesh[:3, 3], N @ H_T_mesh[:3, :3].T)
+    dmg = new_dmg(cloud)
+    half = Grasp([0.01, -0.015, 0], [0.01, 0.015, 0], [1, 0, 0, 0])
+    deep_half = Grasp([0.01, -0.015, -dz], [0.01, 0.015, -dz], [1, 0, 0, 0])
+    first = plan(dmg, GI, half, "shortest")
+    assert first.success, first.message
+    real = replanner(dmg)
+
+    def depth_unreachable(G, Gd):
+        if abs(((G.g1 + G.g2) / 2 - (Gd.g1 + Gd.g2) / 2)[2]) > 1e-4:
+            return [between_the_fingers(G, Gd)]
+        return real(G, Gd)
+
+    done = {}
+    for gain in (0.001, 0.0):
+        slip = SlipModel(share_min=0.1, share_max=0.1, turn_std=0.0, noise_std_m=0.0, noise_std_rad=0.0)
+        sim = PushSim(ex.arms, shape, q0, H_T_mesh, slip=slip)
+        settings = LoopSettings(correction_gain_m=gain)
+        loop = run_closed_loop(
+            ex, sim, first.motions, GI, deep_half, cloud, sim.grasp, depth_unreachable, settings
+        )
+        assert sim.held, loop.message
+        done[gain] = loop.corrections
+        assert grasp_errors(sim.grasp(), deep_half)[0] > 0.0023, loop.message  # the depth is left as it is
+    assert done[0.001] == 0 and done[0.0] >= 1, done
+
+
 def test_a_last_turn_too_small_to_replan_for_is_not_run():
     """A replan's last rotation of 0.5 degrees (0.3 %, under replan_tol_pct) is dropped; one of 5
     degrees, or a small one before a slide, is kept."""

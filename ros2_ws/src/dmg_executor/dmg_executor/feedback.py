@@ -21,7 +21,8 @@ corrected from there (issue 13).
   surface off the true one there: `ContactOffset`); the next translation pushed there runs that much
   longer. A replan or correction that cannot be planned or pushed is asked again with nearer
   targets the pushes can serve (`targets`: the desired grasp at the depth held, or on the line of a
-  slide along the held face or an earlier push), and a plan of more than `short_plan` motions is
+  slide along the held face or an earlier push; a correction only to one that brings the grasp
+  nearer the desired one, `correction_gain_m`), and a plan of more than `short_plan` motions is
   taken only when no target gives a shorter one (`_replanned`); a longer correction is not taken
   unless the grasp is off by more than the success tolerance (`long_correction_m`, `_pct`: a miss
   has no success to lose; then up to `long_correction` motions), nor a replan with more than one motion more than what is left of the plan in hand (then the plan
@@ -105,6 +106,10 @@ class LoopSettings:
     # one is met late, and a corrective push later starts again from the standoff, beside a holder
     # the slide has brought nearer
     push_on: bool = True
+    # a correction to a target other than Gd (keep_depth_m, keep_line_m) is made only when it brings the
+    # grasp at least this much nearer Gd (err_p [m]), or the target is within goal_tol_m of Gd, or the
+    # orientation is off by more than goal_tol_pct: a push's own error is about a millimetre
+    correction_gain_m: float = 0.001
 
     def __post_init__(self):
         for name in ("replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct"):
@@ -126,6 +131,8 @@ class LoopSettings:
             )
         if not (self.long_correction_m > 0 and self.long_correction_pct > 0):
             raise ExecutorError("long_correction_m and long_correction_pct must be positive")
+        if not self.correction_gain_m >= 0:
+            raise ExecutorError(f"correction_gain_m must be 0 or more, got {self.correction_gain_m}")
         if not (self.keep_depth_m >= 0 and self.keep_line_m >= 0):
             raise ExecutorError(
                 "keep_depth_m and keep_line_m must be 0 or more (0: the desired grasp always)"
@@ -251,16 +258,20 @@ def _replanned(
     s: LoopSettings,
     pushed: list[np.ndarray] = (),
     at_most: int | None = None,
+    useful: Callable[[Grasp], bool] = lambda T: True,
 ) -> tuple[list[Motion], tuple[ExecutionPlan, Motion] | None]:
     """(motions, their pushes planned) of the plan from G to one of `targets` that the arms can carry
     out: the first with at most s.short_plan motions, else the one with the fewest (the earliest of
     those); [] and None: G is the target. Each motion adds its own error, and a correction of a few mm
     whose straight push cannot be pressed can come back as turns and slides that undo each other.
     Raises the first target's PlannerError or ExecutorError when none can, ExecutorError when the
-    plan has more than `at_most` motions."""
+    plan has more than `at_most` motions. A target other than Gd is asked for only where
+    `useful` says it is worth going to."""
     first: Exception | None = None
     best: tuple[list[Motion], tuple[ExecutionPlan, Motion] | None] | None = None
     for target in targets(G, Gd, s, slide_lines(G, cloud, pushed)):
+        if target is not Gd and not useful(target):
+            continue
         try:
             new = without_small_last_turn(list(replan(G, target)), G, s)
             made = (new, _pushes(ex, robot, new, G, cloud, offset, s) if new else None)
@@ -593,10 +604,18 @@ def run_closed_loop(
             # a correction's detour risks more than the few mm it would fix, unless the grasp is a miss
             missed = e_p > s.long_correction_m or e_o > s.long_correction_pct
             at_most = max(s.short_plan, s.long_correction) if missed else s.short_plan
+
+            def nearer(T: Grasp, e_p: float = e_p, e_o: float = e_o) -> bool:
+                """Whether reaching T (a target nearer than Gd) would improve on the grasp held: T within
+                the goal tolerance, or nearer Gd by correction_gain_m, or the orientation is off (every
+                target has Gd's). A correction that cannot improve is one more push's error."""
+                t_p = grasp_errors(T, Gd)[0]
+                return t_p <= s.goal_tol_m or t_p <= e_p - s.correction_gain_m or e_o > s.goal_tol_pct
+
             try:
                 snapped = onto_cloud(G, cloud)
                 remaining, ready = _replanned(
-                    ex, robot, replan, snapped, Gd, cloud, offset, s, pushed, at_most=at_most
+                    ex, robot, replan, snapped, Gd, cloud, offset, s, pushed, at_most=at_most, useful=nearer
                 )
                 stage = "correction"
             except (PlannerError, ExecutorError) as e:
