@@ -132,6 +132,33 @@ def test_a_straight_push_replaces_a_detour_on_a_clean_box():
     assert replay(dmg.cloud, dmg.gripper, Gi, Gd, M).valid
 
 
+def test_the_last_turn_reaches_the_desired_angle_free_in_its_own_bin_at_the_goal_node():
+    """Gi's approach lies 3.5 degrees below a Theta bin's centre of the goal node's frame and Gd's 3.5
+    above it, 7 degrees on: both in that bin, the only one free at the goal node. The plan slides to
+    Gd and turns by the 7 degrees. Catches the desired angle read at the grid state nearest to it
+    (10 degrees from Gi: the next bin, blocked), which ended the plan at Gi's angle, 7 degrees off
+    (a closed-loop correction then kept missing by 4 % of err_o)."""
+    from dmg_planner.geometry import axis_angle_matrix, matrix_to_quat
+
+    dmg = new_dmg(ObjectCloud(*box_points()), DMGParams(pusher_reach=False))
+    step = np.radians(dmg.params.theta_step_deg)
+    y = np.array([0.0, 1.0, 0.0])  # the grasp line; its frame's angle zero is the object's z
+    qi, qd = (matrix_to_quat(axis_angle_matrix(y, a * step)) for a in (-0.35, 0.35))
+    Gi = Grasp([-0.025, -0.015, 0.0], [-0.025, 0.015, 0.0], qi)
+    Gd = Grasp([0.025, -0.015, 0.0], [0.025, 0.015, 0.0], qd)
+    task = dmg.add_task(Gi, Gd)
+    assert dmg.connect([(task.ni1, task.nd1)]) == [True]
+    goal = dmg.nodes[task.nd1]
+    assert dmg.angle_bin(goal, Gi.R[:, 2]) == dmg.angle_bin(goal, Gd.R[:, 2]) == 0
+    goal.Theta = np.zeros_like(goal.Theta)
+    goal.Theta[0] = True  # only the bin of both approaches is free at the goal node
+    path = Path([task.ni1, task.nd1], [Gi.g2, Gd.g2], 1, 0.0, 0.0)
+    M, final = fewest_motions(dmg, path, Gi, Gd)
+    assert [m.type for m in M] == ["translation", "rotation"], M
+    assert np.isclose(M[1].angle, 0.7 * step)
+    assert np.allclose(final.R, Gd.R, atol=1e-9)
+
+
 def test_a_post_the_finger_would_sweep_through_keeps_the_detour():
     """A few points 4 mm outside the -y face at x = 0, z = -10 mm: in finger 1's way while it slides
     straight at z = 0, clear of it at the three grasps. Catches: Theta not checked along the way."""

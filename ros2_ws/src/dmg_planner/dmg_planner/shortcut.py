@@ -81,9 +81,15 @@ class _Angles:
         """A bit mask over the states from a bool per state (bit s: state s)."""
         return int.from_bytes(np.packbits(np.asarray(ok, bool), bitorder="little").tobytes(), "little")
 
-    def of_bins(self, mask: np.ndarray, offset: int = 0) -> int:
-        """States whose grid bin (rolled by offset) is set in a Theta grid mask."""
-        return self.bits(mask[(self.bins + offset) % self.n])
+    def bins_in(self, a: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """The Theta grid bin of every state's approach in the frame (a, r) of a node or a finger
+        (OnlineDMG.angle_bin): the desired angle's own bin there, not that of the grid state nearest
+        to it, which lies up to half a bin further on and may be blocked where phi_d is free."""
+        return _bins(a, r, self.z, self.step, self.n)
+
+    def of_bins(self, mask: np.ndarray, bins: np.ndarray) -> int:
+        """States whose bin (bins_in) is set in a Theta grid mask of that frame."""
+        return self.bits(mask[bins])
 
 
 def fewest_motions(dmg: OnlineDMG, path, Gi: Grasp, Gd: Grasp) -> tuple[list[Motion], Grasp] | None:
@@ -122,12 +128,12 @@ class _Search:
         self.W = waypoints(dmg, path, Gi)
         self.A = A = _Angles(dmg.params.n_theta, Gi, Gd)
         self.K = len(self.W) - 1
-        Z = A.z[: A.n]  # Theta of each node (in its own frame, as angle_bin reads it) on the grid of phi
-        node_bins = [n.Theta[_bins(n.a, n.r, Z, A.step, A.n)] for n in (dmg.nodes[i] for i in path.nodes)]
-        self.M = [A.of_bins(m) for m in node_bins]
-        self.runs = [[A.of_bins(r) for r in theta_runs(m)] for m in node_bins]
+        nodes = [dmg.nodes[i] for i in path.nodes]  # Theta of each node in its own frame, as angle_bin reads it
+        bins = [A.bins_in(n.a, n.r) for n in nodes]
+        self.M = [A.of_bins(n.Theta, b) for n, b in zip(nodes, bins, strict=True)]
+        self.runs = [[A.of_bins(r, b) for r in theta_runs(n.Theta)] for n, b in zip(nodes, bins, strict=True)]
         self.r = reference_direction(A.u)[0]  # Theta along a shortcut: finger 1's frame (u, r(u))
-        self.offset = int(np.round(angle_about(A.u, self.r, A.R0[:, 2]) / A.step))  # where phi = 0 is
+        self.bins_r = A.bins_in(A.u, self.r)
         self.pp: dict[tuple[int, int], int] = {}
         self.edge = []  # the path's own edges: where Theta allows and a pusher reaches all along
         for i in range(self.K):
@@ -168,7 +174,7 @@ class _Search:
                 return np.all(free, axis=0)
 
             key = ("along", C1.tobytes(), A.u.tobytes(), width.tobytes(), A.n)  # (r follows from u)
-            cut[0] &= A.of_bins(dmg.memoized(key, along), self.offset)
+            cut[0] &= A.of_bins(dmg.memoized(key, along), self.bins_r)
             cut[3] += m
         return cut[0] & need
 
