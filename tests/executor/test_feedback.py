@@ -535,6 +535,36 @@ def test_a_correction_to_a_target_no_nearer_than_the_grasp_held_is_not_made(setu
     assert done[0.001] == 0 and done[0.0] >= 1, done
 
 
+def test_a_turn_short_of_the_desired_angle_is_corrected_by_a_turn_alone(setup):
+    """The plan is one 20 degree turn, half of which the release takes back; the contacts stay where
+    they are (a turn about the grasp line), within the goal tolerance of the desired grasp's. A
+    planner stand-in answers any target whose contacts differ from the grasp held by a few microns
+    with five motions (as a plan to a desired grasp's exact contacts can come back: slides and the
+    turn), more than a correction may take. The loop asks for the turn alone (the grasp held turned
+    to the desired approach) and ends within 1 % of the desired orientation. Catches the correction
+    asked only for targets with the desired grasp's contacts (a demo frame ended 22 % off that way)."""
+    ex, shape, cloud, q0, dmg, _ = setup
+    turn = np.radians(20.0)
+    Gd = Grasp(GI.g1, GI.g2, [np.cos(turn / 2), 0, np.sin(turn / 2), 0])  # about the grasp line (y)
+    real = replanner(dmg)
+    asked = []
+
+    def contacts_exactly(G, T):
+        asked.append(T)
+        M = real(G, T)
+        if np.allclose(G.g1, T.g1, atol=1e-9) and np.allclose(G.g2, T.g2, atol=1e-9):
+            return M
+        return [*M, *[Motion("rotation", angle=a) for a in (0.1, -0.1, 0.1, -0.1)]]
+
+    slip = SlipModel(share_min=0.5, share_max=0.5, turn_std=0.0, noise_std_m=0.0, noise_std_rad=0.0)
+    sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=slip)
+    motions = [Motion("rotation", angle=turn)]
+    loop = run_closed_loop(ex, sim, motions, GI, Gd, cloud, sim.grasp, contacts_exactly)
+    assert sim.held, loop.message
+    assert grasp_errors(sim.grasp(), Gd)[1] < 1.0, loop.message
+    assert loop.corrections >= 1 and all(r.kind == "rotation" for r in loop.reports), loop.message
+
+
 def test_a_last_turn_too_small_to_replan_for_is_not_run():
     """A replan's last rotation of 0.5 degrees (0.3 %, under replan_tol_pct) is dropped; one of 5
     degrees, or a small one before a slide, is kept."""

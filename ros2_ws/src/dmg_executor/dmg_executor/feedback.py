@@ -51,7 +51,7 @@ from dmg_executor.tag import (
 )
 from dmg_planner.cloud import ObjectCloud
 from dmg_planner.exceptions import PlannerError
-from dmg_planner.geometry import angle_about, err_o_percent, err_p, wrap_pi
+from dmg_planner.geometry import angle_about, axis_angle_matrix, err_o_percent, err_p, matrix_to_quat, wrap_pi
 from dmg_planner.grasp import Grasp
 from dmg_planner.motions import Motion
 from dmg_planner.params import DMGParams
@@ -206,11 +206,17 @@ def onto_cloud(G: Grasp, cloud: ObjectCloud, reach: float = SNAP_REACH) -> Grasp
 
 
 def targets(G: Grasp, Gd: Grasp, s: LoopSettings, along: list[np.ndarray] = ()) -> list[Grasp]:
-    """The desired grasps a replan from G asks for, in turn: Gd; Gd at G's depth (when G's depth along
-    Gd's approach axis differs from Gd's by at most s.keep_depth_m, and at all); for each direction in
-    `along` (unit), Gd moved square to it onto the line through G along it (when that moves it at
-    most s.keep_line_m, and at all)."""
+    """The desired grasps a replan from G asks for, in turn: Gd; G turned about its grasp line to Gd's
+    approach (when G's contacts are within s.goal_tol_m of Gd's and its orientation is not within
+    s.goal_tol_pct: a turn alone, where reaching Gd's contacts exactly takes slides and the turn);
+    Gd at G's depth (when G's depth along Gd's approach axis differs from Gd's by at most
+    s.keep_depth_m, and at all); for each direction in `along` (unit), Gd moved square to it onto the
+    line through G along it (when that moves it at most s.keep_line_m, and at all)."""
     out = [Gd]
+    e_p, e_o = grasp_errors(G, Gd)
+    if e_p <= s.goal_tol_m and e_o > s.goal_tol_pct:
+        turn = angle_about(G.line, G.R[:, 2], Gd.R[:, 2])
+        out.append(Grasp(G.g1, G.g2, matrix_to_quat(axis_angle_matrix(G.line, turn) @ G.R)))
     z = Gd.R[:, 2]
     dz = float(((G.g1 + G.g2) / 2 - (Gd.g1 + Gd.g2) / 2) @ z)
     if 1e-5 <= abs(dz) <= s.keep_depth_m:
