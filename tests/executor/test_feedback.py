@@ -541,7 +541,7 @@ def test_a_turn_short_of_the_desired_angle_is_corrected_by_a_turn_alone(setup):
     planner stand-in answers any target whose contacts differ from the grasp held by a few microns
     with five motions (as a plan to a desired grasp's exact contacts can come back: slides and the
     turn), more than a correction may take. The loop asks for the turn alone (the grasp held turned
-    to the desired approach) and ends within 1 % of the desired orientation. Catches the correction
+    to the desired approach) and ends within the goal tolerance of the desired orientation. Catches the correction
     asked only for targets with the desired grasp's contacts (a demo frame ended 22 % off that way)."""
     ex, shape, cloud, q0, dmg, _ = setup
     turn = np.radians(20.0)
@@ -561,7 +561,8 @@ def test_a_turn_short_of_the_desired_angle_is_corrected_by_a_turn_alone(setup):
     motions = [Motion("rotation", angle=turn)]
     loop = run_closed_loop(ex, sim, motions, GI, Gd, cloud, sim.grasp, contacts_exactly)
     assert sim.held, loop.message
-    assert grasp_errors(sim.grasp(), Gd)[1] < 1.0, loop.message
+    # within the loop's goal tolerance (each corrective turn loses half of itself too; 7.6 % without)
+    assert grasp_errors(sim.grasp(), Gd)[1] <= LoopSettings().goal_tol_pct, loop.message
     assert loop.corrections >= 1 and all(r.kind == "rotation" for r in loop.reports), loop.message
 
 

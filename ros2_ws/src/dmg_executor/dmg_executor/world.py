@@ -55,8 +55,12 @@ The model, step by step (`HeldObject.step`, called at the 250 Hz control rate):
 4. When a push ends (release: no sample within `contact_margin` of a pad any more, after a contact
    that moved the object), `SlipModel` takes back a share of the motion accumulated since the push
    began (translation and turn), then adds a turn about the holding contacts' normal (the grasp line)
-   and noise in x, z and about y. The slip may leave the object overlapping the retreating pads;
-   those samples are inside already, so they are not pushed out while the pads move away (item 2).
+   and noise in x, z and about y. The object gives that back only as far as the pusher's pads let
+   it: a spring-back towards a pad still at the surface is blocked by it, and the rest follows, step
+   by step, as the pads leave (the largest share of what is left that leaves no sample inside a pad,
+   by bisection). Before, the whole slip was applied at once and could carry the object deep into
+   pads 0.2 mm away; pushed out again, a held hammer turned 37 degrees the wrong way. A new push
+   drops what is left.
 5. After every motion, each holding fingertip contact must lie within `drop_tol` of the surface; if
    one does not, the object drops: `held` is False for good and nothing moves it any more.
 
@@ -646,6 +650,7 @@ class HeldObject:
         self._rng = np.random.default_rng(self.slip.seed)
         self._H_T_P_prev: np.ndarray | None = None  # the pusher at the previous step
         self._H_T_mesh_start: np.ndarray | None = None  # the object when the current push began
+        self._give: np.ndarray | None = None  # the release's slip still to give back (4x4 in H; item 4)
         self._touching = False
         if self.held and self.finger_gaps().max() > self.drop_tol:
             gaps = ", ".join(f"{1000 * g:.1f}" for g in self.finger_gaps())
@@ -733,8 +738,12 @@ class HeldObject:
                 break
         released = self._touching and not touching and self._H_T_mesh_start is not None and self.held
         self._touching = touching
+        if normals:  # pushed at this step: a slip still to give back is overtaken
+            self._give = None
         if released:
             self._release()
+        if self._give is not None and self.held:
+            self._give_back(H_T_P, lo, hi)
         if not self.held:
             self._H_T_mesh_start = None
         n = self.H_T_mesh[:3, :3] @ np.sum(normals, axis=0) if normals else np.zeros(3)
@@ -778,6 +787,19 @@ class HeldObject:
             return _Contacts(empty, np.zeros((0, 3)), np.zeros(0), touching, empty)
         cat = np.concatenate
         return _Contacts(cat(idx_all), cat(m_all), cat(d_all), touching, cat(f_all))
+
+    def _inside_pads(self, P_T_mesh: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether some surface sample lies inside a pad box with the object at P_T_mesh (box frame P)."""
+        mesh_T_P = _inv(P_T_mesh)
+        for k, (a, b) in enumerate(zip(lo, hi, strict=True)):
+            centre = mesh_T_P[:3, :3] @ ((a + b) / 2) + mesh_T_P[:3, 3]
+            idx = self._candidates(k, centre, float(np.linalg.norm(b - a) / 2 + self.contact_margin))
+            if idx.size == 0:
+                continue
+            p1 = _apply(P_T_mesh, self.points[idx])
+            if np.any(np.all((p1 > a) & (p1 < b), axis=1)):
+                return True
+        return False
 
     def _candidates(self, k: int, centre: np.ndarray, radius: float) -> np.ndarray:
         """Indices of the samples within `radius` [m] of pad box k's centre (mesh frame), and a few more.
@@ -826,10 +848,38 @@ class HeldObject:
         return blocked or squeezed
 
     def _release(self) -> None:
-        """A push ended: the slip model takes back part of the push's motion; the object may drop."""
+        """A push ended: the slip model draws what the object gives back of the push's motion (given
+        back by `_give_back`, as far as the pads let it)."""
         D = self.H_T_mesh @ _inv(self._H_T_mesh_start)
-        self.H_T_mesh = self.slip.release(self._rng, D) @ self.H_T_mesh
+        self._give = self.slip.release(self._rng, D)
         self._H_T_mesh_start = None
+
+    def _give_back(self, H_T_P: np.ndarray, lo: np.ndarray, hi: np.ndarray, halvings: int = 10) -> None:
+        """Move the object by as much of the slip still to give back as leaves no sample inside the
+        pads at H_T_P (all of it, or the largest share found by bisection); keep the rest for the next
+        steps. The object may drop."""
+        S = self._give
+        vx, vz, angle = planar_parts(S)
+
+        def part(f: float) -> np.ndarray:
+            return planar_motion(f * vx, f * vz, f * angle)
+
+        def free(f: float) -> bool:
+            return not self._inside_pads(_inv(H_T_P) @ part(f) @ self.H_T_mesh, lo, hi)
+
+        if free(1.0):
+            f = 1.0
+        else:
+            ok, bad = 0.0, 1.0
+            for _ in range(halvings):
+                mid = (ok + bad) / 2
+                ok, bad = (mid, bad) if free(mid) else (ok, mid)
+            f = ok
+        A = part(f)
+        self.H_T_mesh = A @ self.H_T_mesh
+        rest = S @ _inv(A)
+        small = np.abs(rest[:3, 3]).max() < 1e-7 and abs(planar_parts(rest)[2]) < 1e-7
+        self._give = None if f == 1.0 or small else rest
         self._check_held()
 
     def _check_held(self) -> None:
