@@ -291,6 +291,23 @@ def test_slip_takes_back_its_share_of_the_push(pads):
     assert_nothing_along_y(obj.H_T_mesh)
 
 
+def test_the_slip_is_given_back_only_as_far_as_the_retreating_pads_let_it(pads):
+    """3 mm of a 3 cm push spring back at release while the pads back off 0.1 mm a step: the box
+    follows the pads, never inside them, and has given back all 3 mm once they are clear. Catches the
+    slip applied at once, which put the box 3 mm into pads 0.2 mm away (where a pad pushing it out
+    again can turn it: a held hammer turned 37 degrees the wrong way)."""
+    obj = held_box(pads, SlipModel(share_min=0.1, share_max=0.1, turn_std=0, noise_std_m=0, noise_std_rad=0))
+    x = obj.H_T_mesh[0, 3] + FACE_X + PAD_T
+    move(obj, pusher(x), (-1, 0, 0), 0.03)
+    deepest = 0.0
+    for k in range(1, 101):  # 1 cm back, 0.1 mm a step
+        T = pusher(x - 0.03 + 1e-4 * k)
+        obj.step(T)
+        deepest = max(deepest, penetration(obj, T))
+    assert deepest < 1e-4, deepest
+    assert planar_parts(obj.H_T_mesh)[0] == pytest.approx(-0.027, abs=5e-4)
+
+
 def test_slip_is_reproducible_with_its_seed(pads):
     def final(seed):
         obj = held_box(pads, SlipModel(share_min=0.05, share_max=0.2, seed=seed))
