@@ -8,10 +8,9 @@ is planned by the online DMG on the task's cloud and executed twice from the sam
 slip seed: open loop (every push planned at once, run through) and closed loop (feedback.run_closed_loop:
 after each motion the AprilTag, rendered on the true mesh in the sim's colour image with noise, and
 forward kinematics give the grasp reached; re-plan on the same graph when it is off the plan, a
-corrective plan at the end). The tag is glued clear of the holding fingers at Gd where the camera
-sees it at the start and with the object at Gd (sim.TagView's clear_of and seen_at), else where it
-sees it at the start only; 3 cm, or 20 mm where that finds no room; a task with no room for any runs
-open loop only. Success: the object still held and
+corrective plan at the end). The tag is glued where the camera sees the object at the start and
+with the object at Gd, clear of the holding fingers there (sim.TagView's seen_at and clear_of; 3 cm,
+or 20 mm where that finds no room); a task with no room for either runs open loop only. Success: the object still held and
 the grasp within the target (err_p <= 0.3 cm and err_o <= 3 %, from the sim's truth). The last line
 is one JSON object with --json.
 """
@@ -60,18 +59,13 @@ def run_task(ex, pt, q0, slip_seed, args) -> dict:
     row["open"] = outcome(sim, T.Gd, replans=0, motions=len(res.motions))
 
     sim = PushSim(ex.arms, pt.shape, q0, pt.H_T_mesh, slip=slip())
-    # where the camera sees it at the start and at Gd, else at the start only; 3 cm, or 20 mm where
-    # that finds no room (the hammer's head: the demo's 20 mm)
-    view, why = None, ""
-    for seen_at, size in (([T.Gd], 0.03), ([T.Gd], 0.02), ([], 0.03), ([], 0.02)):
-        try:
-            view = TagView(sim, size=size, blur=args.blur, clear_of=[T.Gd], seen_at=seen_at)
-            break
+    try:
+        view = TagView(sim, blur=args.blur, clear_of=[T.Gd], seen_at=[T.Gd])
+    except TagError:
+        try:  # a smaller tag where a 3 cm one finds no room (the hammer's head: the demo's 20 mm)
+            view = TagView(sim, size=0.020, blur=args.blur, clear_of=[T.Gd], seen_at=[T.Gd])
         except TagError as e:
-            why = why or str(e)
-    if view is None:
-        return {**row, "status": "no tag", "why": why[:80]}
-    row["tag_seen_at_gd"] = bool(seen_at)
+            return {**row, "status": "no tag", "why": str(e)[:80]}
     rng = np.random.default_rng(slip_seed)
     eye = TagGrasp(
         ex, view.camera, lambda q: view.world_T_camera(), view.tag.id, view.tag.size, refine=args.tag_refine
