@@ -60,10 +60,10 @@ def run_task(ex, pt, q0, slip_seed, args) -> dict:
 
     sim = PushSim(ex.arms, pt.shape, q0, pt.H_T_mesh, slip=slip())
     try:
-        view = TagView(sim, blur=args.blur, clear_of=[T.Gd], seen_at=[T.Gd])
+        view = TagView(sim, blur=args.blur, clear_of=[T.Gd])
     except TagError:
         try:  # a smaller tag where a 3 cm one finds no room (the hammer's head: the demo's 20 mm)
-            view = TagView(sim, size=0.020, blur=args.blur, clear_of=[T.Gd], seen_at=[T.Gd])
+            view = TagView(sim, size=0.020, blur=args.blur, clear_of=[T.Gd])
         except TagError as e:
             return {**row, "status": "no tag", "why": str(e)[:80]}
     rng = np.random.default_rng(slip_seed)

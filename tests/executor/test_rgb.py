@@ -83,20 +83,6 @@ def test_place_tag_avoids_an_occluder_and_refuses_when_nothing_fits(scene):
         place_tag(mesh, (0, 0, 1), 0.08)
 
 
-def test_place_tag_finds_a_spot_every_view_sees(scene):
-    """A second view of the box (seen_at: the object where another grasp puts it), with a pad lying
-    on the left of the top face: the tag goes beside the pad, as if the pad were in the first view
-    too; a second camera under the box sees no face the first one sees, and nothing fits. Catches the
-    other views left out (the tag then lies under the pad, at the face's centre)."""
-    mesh = scene["mesh"]
-    pad = o3d.geometry.TriangleMesh.create_box(0.043, 0.08, 0.005).translate((-0.046, -0.04, 0.015))
-    T = place_tag(mesh, (0, 0, 1), SIZE, also=[((0.0, 0.0, 1.0), [pad])])
-    assert T[:3, 2] == pytest.approx([0.0, 0.0, 1.0])
-    assert T[0, 3] >= -0.003 + (Tag(0, SIZE).outer_size / 2 + 0.002) - 1e-6
-    with pytest.raises(TagError, match="no flat face"):
-        place_tag(mesh, (0, 0, 1), SIZE, also=[((0.0, 0.0, -1.0), [])])
-
-
 def test_place_tag_sees_the_robot_in_the_way(scene):
     """The hammer held by its handle, head 0.2 m beyond the fingertips: right under the waiting pusher."""
     R = H_T_MESH[:3, :3]

@@ -387,7 +387,6 @@ def place_tag(
     margin: float = 0.002,
     max_angle_deg: float = 70.0,
     camera_in_mesh=None,
-    also=(),
 ) -> np.ndarray:
     """mesh_T_tag for a tag glued on the flat face of the mesh that best faces the camera.
 
@@ -406,9 +405,6 @@ def place_tag(
         max_angle_deg: largest angle between a face's normal and the camera direction [deg].
         camera_in_mesh: the camera's position in the mesh frame [m]; if given, a spot must be seen
             along its own ray to the camera (parallax past near occluders such as the other arm).
-        also: more views the tag must be seen in, each (camera_in_mesh, occluders) with the object
-            where another grasp puts it (TagView's seen_at): the face within max_angle_deg of each
-            camera too, the spot seen from each past its occluders.
 
     Raises:
         TagError: no flat face seen by the camera has room for the tag.
@@ -423,25 +419,10 @@ def place_tag(
     scene = o3d.t.geometry.RaycastingScene()
     for m in (mesh, *occluders):
         _add(scene, m.vertices, m.triangles, np.eye(4))
-    views = []  # the other views: (direction to the camera, its position, scene with its occluders)
-    for cam_k, occ_k in also:
-        cam_k = np.asarray(cam_k, float).reshape(3)
-        scene_k = o3d.t.geometry.RaycastingScene()
-        for m in (mesh, *occ_k):
-            _add(scene_k, m.vertices, m.triangles, np.eye(4))
-        views.append((cam_k / np.linalg.norm(cam_k), cam_k, scene_k))
-    min_cos = np.cos(np.radians(max_angle_deg))
-    for nrm, tris in _planes(V, F, toward, min_cos):
-        if any(nrm @ (cam_k - V[F[tris[0], 0]]) <= min_cos * np.linalg.norm(cam_k - V[F[tris[0], 0]])
-               for _, cam_k, _ in views):  # fmt: skip
-            continue  # the face turns away from another view's camera
+    for nrm, tris in _planes(V, F, toward, np.cos(np.radians(max_angle_deg))):
         R = _in_plane_axes(nrm)
         centres = _candidates(V[F[tris].reshape(-1)], R, half)
-        ok = _free_square(scene, R, centres, half, toward, cam) if len(centres) else np.zeros(0, bool)
-        for toward_k, cam_k, scene_k in views:
-            if ok.any():
-                ok &= _free_square(scene_k, R, centres, half, toward_k, cam_k)
-        free = np.flatnonzero(ok)
+        free = np.flatnonzero(_free_square(scene, R, centres, half, toward, cam)) if len(centres) else []
         if len(free):
             T = np.eye(4)
             T[:3, :3], T[:3, 3] = R, centres[free[0]]

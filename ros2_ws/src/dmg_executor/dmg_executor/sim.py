@@ -262,16 +262,12 @@ class TagView:
         blur: float = 0.0,
         with_tag: bool = True,
         clear_of=(),
-        seen_at=(),
     ):
         """Raises TagError when no face the camera sees has room for the tag (with_tag False: the
         object is rendered without one).
 
         clear_of: grasps (the planner's object frame; the task's desired grasp, say) whose holding
         fingers must not cover the tag either, as a user glues it clear of where the fingers will go.
-        seen_at: grasps (object frame) at which the camera must see the tag too, the object where
-        that grasp puts it in the holder and the robot as now (the parked pusher's arm among the
-        occluders): a user glues it where the camera sees it at the start and at the end.
         """
         from dmg_executor import rgb
         from dmg_executor.tag import Tag
@@ -287,13 +283,8 @@ class TagView:
         occluders = rgb.robot_occluders(shapes + self._fingers_at(shapes, clear_of), world_T_mesh)
         self.tag = None
         if with_tag:
-            also = []
-            for G in seen_at:
-                world_T_mesh_G = self._object_at(G)
-                cam_G = np.linalg.inv(world_T_mesh_G) @ self.world_T_camera()
-                also.append((cam_G[:3, 3], rgb.robot_occluders(shapes, world_T_mesh_G)))
             mesh_T_tag = rgb.place_tag(
-                sim.mesh, cam[:3, 3], size, occluders=occluders, camera_in_mesh=cam[:3, 3], also=also
+                sim.mesh, cam[:3, 3], size, occluders=occluders, camera_in_mesh=cam[:3, 3]
             )
             self.tag = Tag(int(tag_id), float(size), mesh_T_tag)
 
@@ -305,14 +296,6 @@ class TagView:
 
     def shapes(self):
         return yd.link_shapes(self.model, self.collision_model, self.sim.q, skip_links=yd.CAMERA_LINKS)
-
-    def _object_at(self, G) -> np.ndarray:
-        """world_T_mesh with the object held at grasp G (object frame) by the holder where it is now."""
-        from dmg_executor.push import O_T_tcp
-
-        world_T_H = self.sim.arms.tcp_pose(self.sim.q, self.sim.holder)
-        O_T_mesh = O_T_tcp(self.sim.grasp()) @ self.sim.obj.H_T_mesh
-        return world_T_H @ np.linalg.solve(O_T_tcp(G), O_T_mesh)
 
     def _fingers_at(self, shapes: list, grasps) -> list:
         """The holding fingers among the robot's shapes (world frame), moved to where they would be at
