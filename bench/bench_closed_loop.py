@@ -8,9 +8,9 @@ is planned by the online DMG on the task's cloud and executed twice from the sam
 slip seed: open loop (every push planned at once, run through) and closed loop (feedback.run_closed_loop:
 after each motion the AprilTag, rendered on the true mesh in the sim's colour image with noise, and
 forward kinematics give the grasp reached; re-plan on the same graph when it is off the plan, a
-corrective plan at the end). The tag is glued where the camera sees the object at the start and
-with the object at Gd, clear of the holding fingers there (sim.TagView's seen_at and clear_of; 3 cm,
-or 20 mm where that finds no room); a task with no room for either runs open loop only. Success: the object still held and
+corrective plan at the end). The tag is glued where the camera sees the object at the start
+(sim.TagView; 3 cm, or 20 mm where that finds no room); a task with no room for either runs open
+loop only. Success: the object still held and
 the grasp within the target (err_p <= 0.3 cm and err_o <= 3 %, from the sim's truth). The last line
 is one JSON object with --json.
 """
