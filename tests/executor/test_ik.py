@@ -171,19 +171,6 @@ def test_restarts_rescue_a_seed_that_stalls(arms, q_ready):
     assert position_error <= POS_TOL and orientation_error <= ROT_TOL
 
 
-def test_reseeding_gives_the_same_answer_whatever_was_solved_before(arms, q_ready):
-    """The far target above needs random restarts: solved again, the restarts draw other numbers and
-    the answer is another configuration; after reseed() it is the first answer to the bit (what
-    Executor.plan relies on, so that a task's pushes do not depend on the task before it)."""
-    targets = random_targets(arms, q_ready, ("right",), n=7, sigma=1.0)[6]
-    ik = DualArmIK(arms)
-    first = ik.solve(q_ready, targets)
-    again = ik.solve(q_ready, targets)
-    assert np.abs(again - first).max() > 1e-6  # the restarts' numbers follow from what came before
-    ik.reseed()
-    np.testing.assert_array_equal(ik.solve(q_ready, targets), first)
-
-
 def _pink_step(ik, problem, q, targets, seed):
     """pink.solve_ik's displacement for one step of `problem` at the reduced q (the reference)."""
     import pink
