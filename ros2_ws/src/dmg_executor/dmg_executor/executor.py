@@ -134,7 +134,6 @@ class Executor:
         """
         if not motions:
             raise ExecutorError("the plan has no motions")
-        self.ik.reseed()  # the IK's random restarts as for a first request: the same request, the same pushes
         q = self.arms.with_finger(self.arms.check_q(q0), self.pusher, 0.0)
         world_T_O = self.arms.tcp_pose(q, self.holder) @ np.linalg.inv(O_T_tcp(Gi))
         pushes = pushes_of(motions, Gi, cloud, self.settings)  # PushPlanningError for a contact out of reach

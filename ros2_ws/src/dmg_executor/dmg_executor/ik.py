@@ -116,16 +116,10 @@ class DualArmIK:
             max_joint_step,
             limit_margin,
         )
-        self.seed = seed
         self.rng = np.random.default_rng(seed)
         self._problems = {
             sides: self._build_problem(sides) for sides in (("right",), ("left",), ("right", "left"))
         }
-
-    def reseed(self) -> None:
-        """Restart the generator of the random restarts from `seed`: what follows no longer depends on
-        what was solved before (Executor.plan calls it, so the same request plans the same pushes)."""
-        self.rng = np.random.default_rng(self.seed)
 
     def __repr__(self) -> str:
         return (
