@@ -383,6 +383,16 @@ def test_a_replan_whose_pushes_cannot_be_made_is_dropped_for_the_plan_in_hand(se
     assert loop.motions_done == 2, loop.message  # both motions of the plan in hand ran
 
 
+def held_deeper(shape, dz: float):
+    """(H_T_mesh, cloud, dmg): the box held dz [m] further from the fingertips than in the other tests,
+    its cloud in O and a fresh graph on it."""
+    H_T_mesh = H_T_MESH.copy()
+    H_T_mesh[2, 3] -= dz
+    P, N = shape.sample_surface(8000, rng=0)
+    cloud = ObjectCloud(P @ H_T_mesh[:3, :3].T + H_T_mesh[:3, 3], N @ H_T_mesh[:3, :3].T)
+    return H_T_mesh, cloud, new_dmg(cloud)
+
+
 @pytest.mark.parametrize("fallback", ["keep_depth_m", "keep_line_m"])
 def test_a_correction_that_cannot_be_pushed_is_asked_again_at_the_depth_held_now(setup, fallback):
     """The desired grasp lies 1.5 mm deeper along the approach axis than the grasp held; a planner
@@ -394,12 +404,8 @@ def test_a_correction_that_cannot_be_pushed_is_asked_again_at_the_depth_held_now
     corrective plan and stays about 1 cm off. Catches the fallback missing, or moving the target the
     wrong way."""
     ex, shape, _, q0, _, _ = setup
-    dz = 0.0015
-    H_T_mesh = H_T_MESH.copy()
-    H_T_mesh[2, 3] -= dz  # the box 1.5 mm further from the fingertips than in the other tests
-    P, N = shape.sample_surface(8000, rng=0)
-    cloud = ObjectCloud(P @ H_T_mesh[:3, :3].T + H_T_mesh[:3, 3], N @ H_T_mesh[:3, :3].T)
-    dmg = new_dmg(cloud)
+    dz = 0.0015  # the box 1.5 mm further from the fingertips than in the other tests
+    H_T_mesh, cloud, dmg = held_deeper(shape, dz)
     deep = Grasp([0.02, -0.015, -dz], [0.02, 0.015, -dz], [1, 0, 0, 0])  # on the box's mid-plane
     half = Grasp([0.01, -0.015, 0], [0.01, 0.015, 0], [1, 0, 0, 0])
     first = plan(dmg, GI, half, "shortest")
@@ -440,11 +446,7 @@ def test_a_long_correction_is_taken_only_when_no_other_target_gives_a_shorter_on
     it runs the three motions. Catches the first plan taken whatever its length."""
     ex, shape, _, q0, _, _ = setup
     dz = 0.0015
-    H_T_mesh = H_T_MESH.copy()
-    H_T_mesh[2, 3] -= dz
-    P, N = shape.sample_surface(8000, rng=0)
-    cloud = ObjectCloud(P @ H_T_mesh[:3, :3].T + H_T_mesh[:3, 3], N @ H_T_mesh[:3, :3].T)
-    dmg = new_dmg(cloud)
+    H_T_mesh, cloud, dmg = held_deeper(shape, dz)
     deep = Grasp([0.02, -0.015, -dz], [0.02, 0.015, -dz], [1, 0, 0, 0])
     half = Grasp([0.01, -0.015, 0], [0.01, 0.015, 0], [1, 0, 0, 0])
     first = plan(dmg, GI, half, "shortest")
@@ -505,11 +507,7 @@ def test_a_correction_to_a_target_no_nearer_than_the_grasp_held_is_not_made(setu
     such corrections turned a 2.3 mm grasp into a 3.1 mm miss on the closed-loop benchmark)."""
     ex, shape, _, q0, _, _ = setup
     dz = 0.0025
-    H_T_mesh = H_T_MESH.copy()
-    H_T_mesh[2, 3] -= dz
-    P, N = shape.sample_surface(8000, rng=0)
-    cloud = ObjectCloud(P @ H_T_mesh[:3, :3].T + H_T_mesh[:3, 3], N @ H_T_mesh[:3, :3].T)
-    dmg = new_dmg(cloud)
+    H_T_mesh, cloud, dmg = held_deeper(shape, dz)
     half = Grasp([0.01, -0.015, 0], [0.01, 0.015, 0], [1, 0, 0, 0])
     deep_half = Grasp([0.01, -0.015, -dz], [0.01, 0.015, -dz], [1, 0, 0, 0])
     first = plan(dmg, GI, half, "shortest")

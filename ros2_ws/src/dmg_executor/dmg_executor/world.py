@@ -760,14 +760,9 @@ class HeldObject:
 
         P_T_mesh: the object in the pusher's frame now; P0_T_mesh: at the previous (sub-)step.
         """
-        mesh_T_P, margin = _inv(P_T_mesh), self.contact_margin
+        margin = self.contact_margin
         idx_all, m_all, d_all, f_all, touching = [], [], [], [], False
-        for k, (a, b) in enumerate(zip(lo, hi, strict=True)):
-            centre = mesh_T_P[:3, :3] @ ((a + b) / 2) + mesh_T_P[:3, 3]
-            idx = self._candidates(k, centre, float(np.linalg.norm(b - a) / 2 + margin))
-            if idx.size == 0:
-                continue
-            p1 = _apply(P_T_mesh, self.points[idx])
+        for k, a, b, idx, p1 in self._near_pads(P_T_mesh, lo, hi):
             q = np.maximum(a - p1, p1 - b)
             out = np.maximum(np.maximum(q[:, 0], q[:, 1]), q[:, 2])  # > 0 outside the box, < 0 inside [m]
             touching |= bool(out.min() < margin)
@@ -788,18 +783,22 @@ class HeldObject:
         cat = np.concatenate
         return _Contacts(cat(idx_all), cat(m_all), cat(d_all), touching, cat(f_all))
 
-    def _inside_pads(self, P_T_mesh: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
-        """Whether some surface sample lies inside a pad box with the object at P_T_mesh (box frame P)."""
+    def _near_pads(self, P_T_mesh: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+        """(k, a, b, idx, p1) for each pad box k (corners a, b, box frame P) with candidate samples near it
+        (`_candidates`): their indices and their positions in P with the object at P_T_mesh."""
         mesh_T_P = _inv(P_T_mesh)
         for k, (a, b) in enumerate(zip(lo, hi, strict=True)):
             centre = mesh_T_P[:3, :3] @ ((a + b) / 2) + mesh_T_P[:3, 3]
             idx = self._candidates(k, centre, float(np.linalg.norm(b - a) / 2 + self.contact_margin))
-            if idx.size == 0:
-                continue
-            p1 = _apply(P_T_mesh, self.points[idx])
-            if np.any(np.all((p1 > a) & (p1 < b), axis=1)):
-                return True
-        return False
+            if idx.size:
+                yield k, a, b, idx, _apply(P_T_mesh, self.points[idx])
+
+    def _inside_pads(self, P_T_mesh: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether some surface sample lies inside a pad box with the object at P_T_mesh (box frame P)."""
+        return any(
+            np.any(np.all((p1 > a) & (p1 < b), axis=1))
+            for _, a, b, _, p1 in self._near_pads(P_T_mesh, lo, hi)
+        )
 
     def _candidates(self, k: int, centre: np.ndarray, radius: float) -> np.ndarray:
         """Indices of the samples within `radius` [m] of pad box k's centre (mesh frame), and a few more.

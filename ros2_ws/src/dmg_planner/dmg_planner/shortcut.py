@@ -128,9 +128,8 @@ class _Search:
         self.W = waypoints(dmg, path, Gi)
         self.A = A = _Angles(dmg.params.n_theta, Gi, Gd)
         self.K = len(self.W) - 1
-        nodes = [
-            dmg.nodes[i] for i in path.nodes
-        ]  # Theta of each node in its own frame, as angle_bin reads it
+        # Theta of each node in its own frame, as angle_bin reads it
+        nodes = [dmg.nodes[i] for i in path.nodes]
         bins = [A.bins_in(n.a, n.r) for n in nodes]
         self.M = [A.of_bins(n.Theta, b) for n, b in zip(nodes, bins, strict=True)]
         self.runs = [[A.of_bins(r, b) for r in theta_runs(n.Theta)] for n, b in zip(nodes, bins, strict=True)]
