@@ -114,6 +114,8 @@ def test_measuring_before_anchoring_and_bad_settings_are_refused(setup):
     for bad in (-0.1, float("nan")):
         with pytest.raises(ExecutorError, match="show_turn must be 0 or more"):
             LoopSettings(show_turn=bad)
+        with pytest.raises(ExecutorError, match="show_shift must be 0 or more"):
+            LoopSettings(show_shift=bad)
         with pytest.raises(ExecutorError, match="long_correction_m and long_correction_pct must be positive"):
             LoopSettings(long_correction_m=bad)
     with pytest.raises(ExecutorError, match="short_plan and long_correction must be 0 or more"):
@@ -219,12 +221,40 @@ def test_a_tag_the_holder_hides_is_shown_to_the_camera(setup):
                 raise TagNotVisible(0)  # behind the holding arm
             return sim.grasp()
 
-        settings = LoopSettings(park_turn=0.0, show_turn=turn)
+        settings = LoopSettings(park_turn=0.0, show_turn=turn, show_shift=0.0)
         loop = run_closed_loop(ex, sim, motions, GI, GD, cloud, hidden_unless_shown, replanner(dmg), settings)
         seen = [r.measured is not None for r in loop.reports]
         assert loop.motions_done == len(motions), loop.message
         assert all(seen) if turn else not any(seen), (turn, loop.message)
         assert abs(sim.joint_positions()[j] - q0[j]) < 1e-6  # turned back
+        assert grasp_errors(sim.grasp(), GD)[0] < 0.002
+
+
+def test_a_tag_behind_the_pusher_arm_is_shown_by_carrying_the_object_out(setup):
+    """The tag is seen only while the holder's tcp is at least 4 cm from where it holds the box (as
+    hammer 37 of the 45 closed-loop tasks lay behind the pusher arm's first links, which no park
+    and no turn of the hand moved): the loop carries the object out by show_shift, looks, brings
+    it back, and measures every motion; the holder ends where it was. With show_shift 0 it
+    measures none. Catches a shift not tried, too short, or not brought back."""
+    ex, shape, cloud, q0, dmg, motions = setup
+    assert all(m.type == "translation" for m in motions)  # (the holder stays for these pushes)
+    home = ex.arms.tcp_pose(q0, ex.holder)[:3, 3]
+    for shift in (0.06, 0.0):
+        sim = PushSim(ex.arms, shape, q0, H_T_MESH, slip=SlipModel.exact())
+
+        def hidden_unless_carried_out(sim=sim):
+            if np.linalg.norm(ex.arms.tcp_pose(sim.joint_positions(), ex.holder)[:3, 3] - home) < 0.04:
+                raise TagNotVisible(0)  # behind the pusher arm's first links
+            return sim.grasp()
+
+        settings = LoopSettings(park_turn=0.0, show_turn=0.0, show_shift=shift)
+        loop = run_closed_loop(
+            ex, sim, motions, GI, GD, cloud, hidden_unless_carried_out, replanner(dmg), settings
+        )
+        seen = [r.measured is not None for r in loop.reports]
+        assert loop.motions_done == len(motions), loop.message
+        assert all(seen) if shift else not any(seen), (shift, loop.message)
+        assert np.linalg.norm(ex.arms.tcp_pose(sim.joint_positions(), ex.holder)[:3, 3] - home) < 1e-6
         assert grasp_errors(sim.grasp(), GD)[0] < 0.002
 
 

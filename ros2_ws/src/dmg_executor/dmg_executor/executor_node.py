@@ -28,7 +28,8 @@ shorter, and a last corrective plan that long only from a grasp off by more than
 pushed on by what it lacks). Each detection is published on `~/tag_pose`
 (PoseStamped in the camera's frame, as apriltag_ros gives the tag pose). A tag not seen with the
 pusher parked is looked for with the pusher parked elsewhere (`park_turn`), then with the holder's
-hand turned towards the camera and back (`show_turn`). Without a tag in view the motions count as
+hand turned towards the camera and back (`show_turn`), then with the object carried out from behind the
+pusher arm and back (`show_shift`). Without a tag in view the motions count as
 planned (open loop), and the result says so.
 
 Time is the node's clock: with the simulated robot, run it with `use_sim_time` (sim_node's /clock),
@@ -90,7 +91,7 @@ CLOCK_STALL_PUBLISHED = 4  # with a /clock publisher, a stall ends a goal after 
 LOOP = (  # the parameters that are feedback.LoopSettings' (defaults its own; it checks them)
     "replan_tol_m", "replan_tol_pct", "goal_tol_m", "goal_tol_pct", "max_replans", "max_corrections",
     "outlier_m", "sense_tries", "agree_m", "keep_depth_m", "keep_line_m", "short_plan", "park_turn", "show_turn",
-    "push_on", "long_correction_m", "long_correction_pct", "long_correction",
+    "show_shift", "push_on", "long_correction_m", "long_correction_pct", "long_correction",
 )  # fmt: skip
 DEFAULTS = {
     "holder": "right", "pusher": "left", "planner_graphs_service": "/dmg_planner/manage_graphs",

@@ -33,7 +33,8 @@ corrected from there (issue 13).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import itertools
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -77,6 +78,9 @@ class LoopSettings:
     # ... nor from those parks: the holder turns the object towards the camera and back, its last two
     # joints turned by this much either way, in turn [rad] (0: never)
     show_turn: float = 0.4
+    # ... nor so: the holder carries the object this far [m] away from the pusher, then up, then down
+    # (its tcp moved by the IK, its orientation kept), looks, and comes back (0: never)
+    show_shift: float = 0.06
     # a translation pushed near where an earlier one was (push points this close, directions within
     # ~25 deg) is lengthened by the travel that one lost: the pusher met the object that much later
     # than the cloud said (a completed end lies 5 to 9 mm off the true one); at most offset_max
@@ -125,6 +129,8 @@ class LoopSettings:
             raise ExecutorError(f"park_turn must be 0 or more, got {self.park_turn}")
         if not self.show_turn >= 0:
             raise ExecutorError(f"show_turn must be 0 or more, got {self.show_turn}")
+        if not self.show_shift >= 0:
+            raise ExecutorError(f"show_shift must be 0 or more, got {self.show_shift}")
         if self.short_plan < 0 or self.long_correction < 0:
             raise ExecutorError(
                 f"short_plan and long_correction must be 0 or more, got {self.short_plan}, {self.long_correction}"
@@ -524,25 +530,49 @@ def _shown(
     ex: Executor, robot: Robot, sense: Callable[[], Grasp], planned: Grasp, s: LoopSettings
 ) -> tuple[Grasp, bool, int]:
     """_measure with the object shown to the camera: the tag not seen with the pusher at any park
-    (the object turned behind the holding arm's own links, say), the holder's last two joints turn
-    by +-s.show_turn [rad] in turn (robot-agnostic, each turn collision-checked with the object in
-    the hand by Executor.show), the loop looks, and the holder turns back to where it was. The
-    grasp does not change with the hand's pose, so a look from any of them measures it."""
-    if s.show_turn <= 0:
-        return planned, False, 0
+    (the object turned behind the holding arm's own links, or behind the pusher arm's first links,
+    say), the holder goes to each pose of _show_turns, then of _show_shifts, in turn (robot-agnostic,
+    each transit collision-checked with the object in the hand by Executor.show), the loop looks,
+    and the holder goes back to where it was. The grasp does not change with the hand's pose, so a
+    look from any of them measures it."""
     q0 = robot.joint_positions()
-    for j in ex.arms.arm(ex.holder).q_idx[-2:][::-1]:
+    for q in itertools.chain(_show_turns(ex, q0, s), _show_shifts(ex, q0, s)):
+        if not ex.show(robot, q, planned):
+            continue
+        G, measured, rejected = _measure(sense, planned, s)
+        if not ex.show(robot, q0, planned):  # (the way it came, checked again)
+            raise ExecutorError("the holder cannot turn back from where it showed the object")
+        if measured or rejected:
+            return G, measured, rejected
+    return planned, False, 0
+
+
+def _show_turns(ex: Executor, q0: np.ndarray, s: LoopSettings) -> Iterator[np.ndarray]:
+    """The holder's last two joints turned by +-s.show_turn [rad] in turn (the last first)."""
+    for j in ex.arms.arm(ex.holder).q_idx[-2:][::-1] if s.show_turn > 0 else []:
         for sign in (1.0, -1.0):
             q = q0.copy()
             q[j] += sign * s.show_turn
-            if not ex.show(robot, q, planned):
-                continue
-            G, measured, rejected = _measure(sense, planned, s)
-            if not ex.show(robot, q0, planned):  # (the way it came, checked again)
-                raise ExecutorError("the holder cannot turn back from where it showed the object")
-            if measured or rejected:
-                return G, measured, rejected
-    return planned, False, 0
+            yield q
+
+
+def _show_shifts(ex: Executor, q0: np.ndarray, s: LoopSettings) -> Iterator[np.ndarray]:
+    """The holder's tcp moved s.show_shift [m] horizontally away from the pusher's tcp, then up,
+    then down, its orientation kept (the IK from q0; the ones it cannot reach left out): the object
+    carried out from behind the pusher arm's links, which no park moves."""
+    if s.show_shift <= 0:
+        return
+    world_T_H = ex.arms.tcp_pose(q0, ex.holder)
+    away = world_T_H[:3, 3] - ex.arms.tcp_pose(q0, ex.pusher)[:3, 3]
+    away[2] = 0.0
+    directions = [away / np.linalg.norm(away)] if np.linalg.norm(away) > 1e-6 else []
+    for d in [*directions, np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])]:
+        target = world_T_H.copy()
+        target[:3, 3] += s.show_shift * d
+        try:
+            yield ex.ik.solve(q0, {ex.holder: target})
+        except ExecutorError:
+            continue
 
 
 def _other_parks(ex: Executor, q_rest: np.ndarray, s: LoopSettings) -> list[np.ndarray]:
@@ -679,7 +709,7 @@ def run_closed_loop(
                 G, measured, rejected = _measure(sense, planned, s)
                 if measured or rejected:
                     break
-        if not (measured or rejected) and s.show_turn > 0:  # nor from another park: the holder shows it
+        if not (measured or rejected) and (s.show_turn > 0 or s.show_shift > 0):  # the holder shows it
             ex.park(robot, q_rest, planned)
             G, measured, rejected = _shown(ex, robot, sense, planned, s)
         outliers += rejected
