@@ -171,18 +171,6 @@ def test_restarts_rescue_a_seed_that_stalls(arms, q_ready):
     assert position_error <= POS_TOL and orientation_error <= ROT_TOL
 
 
-def test_a_solve_that_restarts_is_the_same_whatever_was_solved_before(arms, q_ready):
-    """The restarts' draws come from the call itself: a far target that needs restarts gives the same
-    configuration on a fresh solver and after another target that needs them (a history-free plan)."""
-    far = random_targets(arms, q_ready, ("right",), n=19, sigma=1.0)
-    with pytest.raises(NoIKSolution):
-        DualArmIK(arms, restarts=0).solve(q_ready, far[18])
-    fresh = DualArmIK(arms).solve(q_ready, far[6])
-    ik = DualArmIK(arms)
-    ik.solve(q_ready, far[18])
-    np.testing.assert_array_equal(ik.solve(q_ready, far[6]), fresh)
-
-
 def _pink_step(ik, problem, q, targets, seed):
     """pink.solve_ik's displacement for one step of `problem` at the reduced q (the reference)."""
     import pink

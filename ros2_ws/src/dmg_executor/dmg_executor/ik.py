@@ -8,9 +8,6 @@ velocity limits (the latter bound each step to velocity_limit x dt). The QP runs
 that holds only the arm joints of the sides with a target (pin.buildReducedModel locks the other
 arm and the fingers), so the fingers and an arm without a target never move. When a seed stalls or
 runs out of iterations, it restarts from the seed perturbed at random; the first seed is always q0.
-The perturbations are drawn from a generator seeded by the call itself (the constructor's seed, q0
-and the targets), so a solve is a function of its arguments: the same request gives the same
-configuration whatever was solved before it.
 
 Two backends build and solve that same QP. backend="pink" calls pink.solve_ik with the tasks and
 limits above. backend="qp" (the default) builds pink's objective itself, term for term (FrameTask:
@@ -23,7 +20,6 @@ that both give the same step and the same solutions; bench/bench_ik.py --backend
 
 from __future__ import annotations
 
-import hashlib
 import math
 from ctypes import c_int
 from dataclasses import dataclass
@@ -120,7 +116,7 @@ class DualArmIK:
             max_joint_step,
             limit_margin,
         )
-        self.seed = int(seed)
+        self.rng = np.random.default_rng(seed)
         self._problems = {
             sides: self._build_problem(sides) for sides in (("right",), ("left",), ("right", "left"))
         }
@@ -183,9 +179,9 @@ class DualArmIK:
         q0, targets = self._check(q0, targets)
         if not targets:
             return q0
-        best_error, rng = None, self._rng_for(q0, targets)
+        best_error = None
         for attempt in range(1 + self.restarts):
-            seed = q0 if attempt == 0 else self._perturbed(q0, targets, rng)
+            seed = q0 if attempt == 0 else self._perturbed(q0, targets)
             q, error = self._descend(seed, targets, pos_tol, rot_tol)
             if self._within(error, pos_tol, rot_tol):
                 return q
@@ -338,23 +334,12 @@ class DualArmIK:
         margin = np.minimum(self.limit_margin, 0.25 * (self.arms.upper - self.arms.lower))
         return np.clip(seed, self.arms.lower + margin, self.arms.upper - margin)
 
-    def _rng_for(self, q0: np.ndarray, targets: dict[str, np.ndarray]) -> np.random.Generator:
-        """The restarts' generator for one call, seeded by the constructor's seed, q0 and the targets."""
-        digest = hashlib.blake2b(
-            q0.tobytes(), digest_size=8, key=self.seed.to_bytes(8, "little", signed=True)
-        )
-        for side in sorted(targets):
-            digest.update(side.encode() + targets[side].tobytes())
-        return np.random.default_rng(int.from_bytes(digest.digest(), "little"))
-
-    def _perturbed(
-        self, q0: np.ndarray, targets: dict[str, np.ndarray], rng: np.random.Generator
-    ) -> np.ndarray:
+    def _perturbed(self, q0: np.ndarray, targets: dict[str, np.ndarray]) -> np.ndarray:
         """q0 with the arm joints of the targeted sides moved at random, within limits."""
         q = q0.copy()
         for side in targets:
             idx = self.arms.arm(side).q_idx
-            q[idx] += rng.normal(0.0, self.restart_sigma, len(idx))
+            q[idx] += self.rng.normal(0.0, self.restart_sigma, len(idx))
         return np.clip(q, self.arms.lower, self.arms.upper)
 
     def _check(
