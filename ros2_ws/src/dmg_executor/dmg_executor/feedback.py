@@ -531,12 +531,13 @@ def _shown(
 ) -> tuple[Grasp, bool, int]:
     """_measure with the object shown to the camera: the tag not seen with the pusher at any park
     (the object turned behind the holding arm's own links, or behind the pusher arm's first links,
-    say), the holder goes to each pose of _show_turns, then of _show_shifts, in turn (robot-agnostic,
-    each transit collision-checked with the object in the hand by Executor.show), the loop looks,
-    and the holder goes back to where it was. The grasp does not change with the hand's pose, so a
+    say), the holder goes to each pose in turn: its last two joints turned by +-s.show_turn [rad],
+    then those of _show_shifts (robot-agnostic, each transit collision-checked with the object in
+    the hand by Executor.show), the loop looks, and the holder goes back to where it was. The grasp does not change with the hand's pose, so a
     look from any of them measures it."""
     q0 = robot.joint_positions()
-    for q in itertools.chain(_show_turns(ex, q0, s), _show_shifts(ex, q0, s)):
+    turns = _turned(q0, ex.arms.arm(ex.holder).q_idx[-2:][::-1], s.show_turn)  # the last joint first
+    for q in itertools.chain(turns, _show_shifts(ex, q0, s)):
         if not ex.show(robot, q, planned):
             continue
         G, measured, rejected = _measure(sense, planned, s)
@@ -547,12 +548,12 @@ def _shown(
     return planned, False, 0
 
 
-def _show_turns(ex: Executor, q0: np.ndarray, s: LoopSettings) -> Iterator[np.ndarray]:
-    """The holder's last two joints turned by +-s.show_turn [rad] in turn (the last first)."""
-    for j in ex.arms.arm(ex.holder).q_idx[-2:][::-1] if s.show_turn > 0 else []:
+def _turned(q0: np.ndarray, joints, turn: float) -> Iterator[np.ndarray]:
+    """q0 with each of the joints turned by +turn, then -turn [rad], in turn (none when turn is 0)."""
+    for j in joints if turn > 0 else []:
         for sign in (1.0, -1.0):
-            q = q0.copy()
-            q[j] += sign * s.show_turn
+            q = np.array(q0, float)
+            q[j] += sign * turn
             yield q
 
 
@@ -579,15 +580,7 @@ def _other_parks(ex: Executor, q_rest: np.ndarray, s: LoopSettings) -> list[np.n
     """Where else the pusher can wait when the tag is not seen with it parked at q_rest: its first
     two joints turned by +-s.park_turn [rad] in turn (the arm swung aside or raised; robot-agnostic,
     each park collision-checked by Executor.park)."""
-    if s.park_turn <= 0:
-        return []
-    out = []
-    for j in ex.arms.arm(ex.pusher).q_idx[:2]:
-        for sign in (1.0, -1.0):
-            q = np.array(q_rest, float)
-            q[j] += sign * s.park_turn
-            out.append(q)
-    return out
+    return list(_turned(q_rest, ex.arms.arm(ex.pusher).q_idx[:2], s.park_turn))
 
 
 def run_closed_loop(
